@@ -1,0 +1,224 @@
+"""``tauflow``: train, evaluate, benchmark, and run the model on users' frames."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import DEFAULT, Config
+from .data import DataError
+from .forest import Forest, ForestError, default_forest_path, load_default
+
+__all__ = ["main"]
+
+
+class UsageError(ValueError):
+    pass
+
+
+def _config(args) -> Config:
+    cfg = DEFAULT
+    if getattr(args, "feature", None):
+        cfg = cfg.replace(feature=args.feature)
+    return cfg
+
+
+def _model(args, cfg: Config, method: str = "forest"):
+    from .pipeline import FloatModel
+
+    if method == "voting":
+        return FloatModel(cfg, None, "voting")
+    forest = Forest.load(args.forest) if getattr(args, "forest", None) else load_default(cfg)
+    if getattr(args, "model", "float") == "fixed":
+        raise UsageError("the fixed-point model is not built yet (issue: fixed-point model)")
+    return FloatModel(forest.config, forest)
+
+
+def _write_json(path: Path, obj) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
+
+
+# --- train -----------------------------------------------------------------------------
+def cmd_train(args) -> int:
+    from .train import train_forest
+
+    cfg = _config(args)
+    if args.samples:
+        cfg = cfg.replace(train_samples=args.samples)
+    out = Path(args.out) if args.out else default_forest_path(cfg)
+    t0 = time.time()
+    forest = train_forest(cfg, seed=args.seed, jobs=args.jobs, progress=not args.quiet)
+    forest.save(out)
+    print(f"forest: {forest.n_trees} trees, splits max {forest.n_splits().max()}, "
+          f"depth max {forest.depths().max()}, {forest.meta['n_samples']} samples, "
+          f"{time.time() - t0:.0f} s -> {out}")
+    return 0
+
+
+# --- eval ------------------------------------------------------------------------------
+def cmd_eval(args) -> int:
+    from . import evaluate, plots
+
+    cfg = _config(args)
+    out = Path(args.out)
+    if args.what == "flow":
+        models = {"forest": _model(args, cfg), "voting": _model(args, cfg, "voting")}
+        cfg = models["forest"].cfg
+        images = evaluate.EVAL_IMAGES[: args.images] if args.images else evaluate.EVAL_IMAGES
+        res = evaluate.evaluate_flow(models, cfg, images=images, jobs=args.jobs,
+                                     progress=not args.quiet)
+        res["paper"] = evaluate.PAPER
+        _write_json(out / "flow.json", res)
+        plots.flow_plots(res, out)
+        print(plots.flow_table(res))
+    else:
+        model = _model(args, cfg)
+        cfg = model.cfg
+        res = evaluate.evaluate_ttc(model, cfg, baselines=not args.no_baselines,
+                                    jobs=args.jobs, frames_limit=args.frames,
+                                    progress=not args.quiet)
+        res["real"] = evaluate.evaluate_real(model, cfg)
+        res["paper"] = {k: evaluate.PAPER[k] for k in ("ttc_rms_synthetic", "ttc_rms_real")}
+        _write_json(out / "ttc.json", res)
+        plots.ttc_plots(res, out)
+        print(plots.ttc_table(res))
+    return 0
+
+
+# --- bench -----------------------------------------------------------------------------
+def cmd_bench(args) -> int:
+    from .sequences import translation
+    from .data import eval_image
+
+    cfg = DEFAULT
+    model = _model(args, cfg)
+    frames = translation(eval_image("Army"), 2.0, 1.0, cfg.nt + args.frames).frames
+    it = model.run(frames)
+    next(it)  # fill the window
+    t0 = time.perf_counter()
+    n = sum(1 for _ in it)
+    dt = time.perf_counter() - t0
+    print(f"float model: {n / dt:.3f} frames/s at {frames.shape[2]}x{frames.shape[1]} "
+          f"(steady state, {n} frames, {dt:.1f} s)")
+    return 0
+
+
+# --- flow / ttc on users' data ----------------------------------------------------------
+def _run_user(args, kind: str) -> int:
+    from . import io as tio
+    from tqdm import tqdm
+
+    cfg = _config(args)
+    model = _model(args, cfg)
+    cfg = model.cfg
+    if kind == "ttc":
+        cfg = cfg.replace(fps=args.fps)
+        model.cfg = cfg
+    frames = tio.read_frames(args.frames, min_frames=cfg.nt)
+    out = Path(args.out)
+    if out.suffix != ".npz":
+        raise UsageError(f"--out must name a .npz file, got {out}")
+    n_out = len(frames) - cfg.nt + 1
+    rows = {k: [] for k in ("vx", "vy", "ttc", "valid", "frame")}
+    overlay = []
+    bar = tqdm(total=n_out, desc=kind, unit="frame", disable=args.quiet or args.json)
+    for r in model.run(frames):
+        rows["frame"].append(r.frame)
+        if kind == "flow":
+            valid = r.flow_valid
+            rows["vx"].append(r.vx.astype(np.float32))
+            rows["vy"].append(r.vy.astype(np.float32))
+            vals = np.hypot(r.vx, r.vy)[valid]
+        else:
+            valid = r.div_valid
+            rows["ttc"].append(r.ttc.astype(np.float32))
+            from .ttc import heat_value
+            vals = heat_value(r.ttc, cfg)[valid]
+            if args.overlay:
+                overlay.append(tio.heat_rgb(frames[r.frame], r.ttc, cfg.ttc_min, cfg.ttc_max))
+        rows["valid"].append(valid)
+        if args.json:
+            print(json.dumps({"frame": r.frame, "valid_fraction": float(valid.mean()),
+                              "mean": float(vals.mean()) if vals.size else None}), flush=True)
+        bar.update(1)
+    bar.close()
+    arrays = {k: np.stack(v) for k, v in rows.items() if v}
+    arrays["frame"] = np.asarray(rows["frame"], dtype=np.int64)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out, **arrays)
+    if kind == "ttc" and args.overlay:
+        tio.write_overlay(args.overlay, overlay, args.fps)
+    if not args.json and not args.quiet:
+        print(f"{n_out} output frames -> {out}", file=sys.stderr)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="tauflow", description=__doc__)
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    def common(sp, jobs=True):
+        sp.add_argument("--forest", help="forest file (default: the shipped one)")
+        sp.add_argument("--feature", choices=("raw", "normalized"),
+                        help="feature transform (selects the shipped forest)")
+        sp.add_argument("--model", choices=("float", "fixed"), default="float")
+        sp.add_argument("--quiet", action="store_true", help="no progress bar")
+        if jobs:
+            sp.add_argument("--jobs", type=int, default=2, help="worker processes")
+
+    sp = sub.add_parser("train", help="train the forest on packaged natural photographs")
+    sp.add_argument("--seed", type=int, default=0)
+    sp.add_argument("--samples", type=int, help="training samples (default: the paper's)")
+    sp.add_argument("--out", help="forest file (default: the shipped one)")
+    sp.add_argument("--feature", choices=("raw", "normalized"))
+    sp.add_argument("--jobs", type=int, default=-1)
+    sp.add_argument("--quiet", action="store_true")
+    sp.set_defaults(func=cmd_train)
+
+    sp = sub.add_parser("eval", help="the paper's evaluations")
+    sp.add_argument("what", choices=("flow", "ttc"))
+    sp.add_argument("--out", default="build/eval")
+    sp.add_argument("--images", type=int, help="first N images only (flow)")
+    sp.add_argument("--frames", type=int, help="first N frames of each sequence only (ttc)")
+    sp.add_argument("--no-baselines", action="store_true", help="skip the OpenCV baselines")
+    common(sp)
+    sp.set_defaults(func=cmd_eval)
+
+    sp = sub.add_parser("bench", help="frames per second of the model at 320x240")
+    sp.add_argument("--frames", type=int, default=5)
+    common(sp, jobs=False)
+    sp.set_defaults(func=cmd_bench)
+
+    for kind in ("flow", "ttc"):
+        sp = sub.add_parser(kind, help=f"{kind} of a frame sequence (images, folder, video)")
+        sp.add_argument("frames", nargs="+", help="image files, one folder, or one video")
+        sp.add_argument("--out", required=True, help="output .npz")
+        sp.add_argument("--json", action="store_true", help="one summary line per frame")
+        if kind == "ttc":
+            sp.add_argument("--fps", type=float, default=DEFAULT.fps)
+            sp.add_argument("--overlay", help="heat-map overlay: video file or PNG folder")
+        common(sp, jobs=False)
+        sp.set_defaults(func=lambda a, k=kind: _run_user(a, k))
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (DataError, ForestError, UsageError) as e:
+        print(f"tauflow: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("tauflow: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,236 @@
+"""The one configuration object of tauflow.
+
+Every parameter of the algorithm (Shi, Dong, Pundlik, Luo, Sensors 19(4):807, 2019,
+Section 3) and every quantity derived from it lives here.  The float model, the
+evaluation, the fixed-point model and the RTL all read it; nothing else writes a
+parameter down.
+
+Choices where the paper is ambiguous (each measured by ``tauflow ablate``):
+
+``sigma_s``
+    The paper prints "standard deviation sigma_S = NS" for the spatial Gaussian of
+    Eq. (2).  Read literally (sigma = 41 over 41 taps) the window is almost flat.  The
+    default follows the print (``sigma_s=None`` means ``ns``); ``sigma_s`` set to a
+    number overrides it (e.g. ``ns / 6`` puts three sigmas inside the window).
+``latency_frames``
+    Eq. (5) subtracts NT/2 frames.  A symmetric FIR of odd length NT delays by
+    (NT - 1)/2 frames exactly; ``None`` means the paper's NT/2.
+``border``
+    The filters need ``dog_size // 2 + ns // 2`` pixels of context on every side; flow
+    closer to the frame edge than that sees zero padding, so it is marked invalid (the
+    paper's Figure 6 leaves the border uncoloured too).  With that margin the padding
+    rule cannot change any valid output.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+__all__ = ["Config", "DEFAULT", "small_config"]
+
+#: Frequency at which a Gaussian's frequency response falls to one half, times sigma.
+_HALF_POWER = math.sqrt(math.log(2.0) / (2.0 * math.pi**2))
+
+
+def gauss_taps(n: int, sigma: float) -> np.ndarray:
+    """Normalised (sum 1) Gaussian window of ``n`` taps centred on tap ``n // 2``.
+
+    ``sigma = inf`` gives the flat window.
+    """
+    k = np.arange(n) - n // 2
+    w = np.ones(n) if math.isinf(sigma) else np.exp(-(k**2) / (2.0 * sigma**2))
+    return w / w.sum()
+
+
+def gabor_taps(n: int, f: float, sigma: float | None = None) -> np.ndarray:
+    """Complex Gabor of Eq. (3): Gauss(z) exp(i 2 pi f z), sigma_Z = 1/f by default."""
+    if sigma is None:
+        sigma = math.inf if f == 0 else 1.0 / abs(f)
+    k = np.arange(n) - n // 2
+    return gauss_taps(n, sigma) * np.exp(2j * math.pi * f * k)
+
+
+@dataclass(frozen=True)
+class Config:
+    """Parameters of the TTC pipeline (defaults: the paper's Section 3).
+
+    Frequencies are in cycles/pixel (spatial) and cycles/frame (temporal); speeds in
+    pixels/frame; times in seconds unless a name says ``frames``.
+    """
+
+    # --- motion energy -------------------------------------------------------------
+    dog_size: int = 41
+    dog_band: tuple[float, float] = (0.025, 0.25)
+    nt: int = 15
+    ft_step: float = 0.05
+    ft_count: int = 8  # non-negative frequencies besides 0: fT in {0, +-step, ..., +-count*step}
+    ns: int = 41
+    fs: tuple[float, ...] = (0.025, 0.05, 0.075, 0.1)
+    sigma_s: float | None = None
+    energy_threshold: float = 1e-5
+    #: "raw": the paper's energies; "normalized": log2(E / sum E) per channel.
+    feature: str = "raw"
+    # --- random forest -------------------------------------------------------------
+    n_trees: int = 20
+    max_splits: int = 500
+    max_depth: int = 11
+    min_samples_leaf: int = 5
+    max_features: float = 1.0 / 3.0
+    train_samples: int = 200_000
+    train_locations: int = 10
+    train_speed: float = 8.5
+    train_images: int = 30
+    image_size: tuple[int, int] = (240, 320)  # (height, width) of the paper's frames
+    # --- weighted voting baseline (Eq. 6) -----------------------------------------------
+    vote_range: float = 8.0
+    vote_step: float = 0.1
+    vote_eps: float = 0.01
+    # --- divergence, smoothing, TTC ------------------------------------------------
+    smooth_size: int | None = None  # None: NS x NS as the paper
+    invalid_fraction: float = 0.25
+    latency_frames: float | None = None
+    fps: float = 30.0
+    ttc_min: float = 0.5
+    ttc_max: float = 5.0
+    ttc_step: float = 0.1
+    border: bool = True
+    name: str = field(default="paper", compare=False)
+
+    def __post_init__(self):
+        for attr in ("dog_size", "nt", "ns"):
+            v = getattr(self, attr)
+            if v < 3 or v % 2 == 0:
+                raise ValueError(f"{attr} must be odd and at least 3, got {v}")
+        if self.feature not in ("raw", "normalized"):
+            raise ValueError(f"feature must be 'raw' or 'normalized', got {self.feature!r}")
+        if not 0 < self.dog_band[0] < self.dog_band[1] <= 0.5:
+            raise ValueError(f"dog_band must satisfy 0 < low < high <= 0.5, got {self.dog_band}")
+        if self.ft_count * self.ft_step >= 0.5 or any(not 0 < f < 0.5 for f in self.fs):
+            raise ValueError("frequencies must lie below Nyquist (0.5 cycle per sample)")
+        if self.max_depth > 16 or self.max_splits < 1:
+            raise ValueError("max_depth must be at most 16 and max_splits at least 1")
+
+    def replace(self, **changes) -> "Config":
+        return dataclasses.replace(self, **changes)
+
+    # --- derived: frequencies and features -----------------------------------------
+    @cached_property
+    def ft_pos(self) -> np.ndarray:
+        """Non-negative temporal frequencies, the ones actually filtered."""
+        return np.arange(self.ft_count + 1) * self.ft_step
+
+    @cached_property
+    def ft(self) -> np.ndarray:
+        """All temporal frequencies, ascending: -count*step .. +count*step."""
+        return (np.arange(2 * self.ft_count + 1) - self.ft_count) * self.ft_step
+
+    @property
+    def n_features(self) -> int:
+        """Features per channel: one energy per (fT, fS) pair, index ``iT * len(fs) + iS``."""
+        return len(self.ft) * len(self.fs)
+
+    @cached_property
+    def feature_freqs(self) -> np.ndarray:
+        """(n_features, 2) array of (fS, fT) for each feature index."""
+        ft, fs = np.meshgrid(self.ft, np.asarray(self.fs), indexing="ij")
+        return np.stack([fs.ravel(), ft.ravel()], axis=1)
+
+    # --- derived: filter taps ------------------------------------------------------
+    @property
+    def dog_sigmas(self) -> tuple[float, float]:
+        """(centre, surround) sigmas whose half-amplitude frequencies are the band edges."""
+        lo, hi = self.dog_band
+        return _HALF_POWER / hi, _HALF_POWER / lo
+
+    @cached_property
+    def dog_taps(self) -> tuple[np.ndarray, np.ndarray]:
+        """1-D taps of the two Gaussians; DoG = g1 (x) g1 - g2 (x) g2 (separable each)."""
+        s1, s2 = self.dog_sigmas
+        return gauss_taps(self.dog_size, s1), gauss_taps(self.dog_size, s2)
+
+    @cached_property
+    def temporal_taps(self) -> np.ndarray:
+        """(len(ft_pos), nt) complex Gabor taps, tap ``nt // 2`` at t = 0."""
+        return np.stack([gabor_taps(self.nt, f) for f in self.ft_pos])
+
+    @property
+    def spatial_sigma(self) -> float:
+        return float(self.ns) if self.sigma_s is None else float(self.sigma_s)
+
+    @cached_property
+    def gauss_s_taps(self) -> np.ndarray:
+        """Spatial Gaussian of Eq. (2): the orthogonal-direction window of each channel."""
+        return gauss_taps(self.ns, self.spatial_sigma)
+
+    @cached_property
+    def gabor_s_taps(self) -> np.ndarray:
+        """(len(fs), ns) complex spatial Gabor taps for +fS (conjugate gives -fS)."""
+        return np.stack([gabor_taps(self.ns, f) for f in self.fs])
+
+    # --- derived: geometry, TTC ----------------------------------------------------
+    @property
+    def margin(self) -> int:
+        """Pixels at each frame edge whose flow sees padding (invalid when ``border``)."""
+        return self.dog_size // 2 + self.ns // 2 if self.border else 0
+
+    @property
+    def smooth(self) -> int:
+        return self.ns if self.smooth_size is None else self.smooth_size
+
+    @property
+    def max_invalid(self) -> int:
+        """Largest count of invalid neighbours that still gives a valid smoothed value."""
+        return math.floor(self.invalid_fraction * self.smooth**2)
+
+    @property
+    def latency(self) -> float:
+        """Frames between the newest input frame and the instant the flow describes."""
+        return self.nt / 2 if self.latency_frames is None else float(self.latency_frames)
+
+    @property
+    def center_offset(self) -> int:
+        """Index, within an ``nt``-frame window, of the frame the temporal filter centres on."""
+        return self.nt // 2
+
+    @cached_property
+    def ttc_table(self) -> np.ndarray:
+        """The TTC values (s) of the lookup table: ttc_min .. ttc_max at ttc_step."""
+        n = int(round((self.ttc_max - self.ttc_min) / self.ttc_step)) + 1
+        return self.ttc_min + self.ttc_step * np.arange(n)
+
+    @cached_property
+    def vote_speeds(self) -> np.ndarray:
+        n = int(round(2 * self.vote_range / self.vote_step)) + 1
+        return np.linspace(-self.vote_range, self.vote_range, n)
+
+    def describe(self) -> dict:
+        """Plain-data summary (JSON-safe) of the fields."""
+        d = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            d[f.name] = list(v) if isinstance(v, tuple) else v
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Config":
+        names = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in names}
+        return cls(**kw)
+
+
+DEFAULT = Config()
+
+
+def small_config(**changes) -> Config:
+    """A small configuration for fast tests: NS = 9, NT = 5, two spatial frequencies."""
+    base = Config(
+        dog_size=9, dog_band=(0.1, 0.3), nt=5, ft_step=0.2, ft_count=1,
+        ns=9, fs=(0.15, 0.3), sigma_s=None, n_trees=4, max_splits=31, max_depth=6,
+        train_samples=4000, name="small",
+    )
+    return base.replace(**changes)

@@ -1,0 +1,226 @@
+"""The paper's evaluation protocols.
+
+Flow (Section 3.1, Table 1, Figures 2-3)
+    The 12 Middlebury images, gray 320x240; 15-frame sequences of four motion patterns
+    (:data:`PATTERNS`); flow sampled at every 10th pixel (rows and columns 0, 10, 20, ...)
+    that lies inside the valid interior (``cfg.margin`` from the edge) and is valid in
+    the channels the error uses.  1-D translation: |vx - vx_true|; other patterns: the
+    L2 distance of the flow vectors.  A pattern's MAE is the mean over its speed levels;
+    the global MAE is the mean over the four patterns.
+TTC (Section 3.2, Figure 4)
+    Army, Dumptruck, Yosemite looming from 4.5 s at 30 fps; per output frame the global
+    average of valid (clamped) TTC against the ground truth of its newest frame; RMS over
+    the output frames whose true TTC lies in the table's range [ttc_min, ttc_max].
+Real looming (Figure 5)
+    Barron's NASA Coke-can frames at an assumed 30 fps: TTC per frame, its linear trend,
+    and the RMS about the constant-approach line (slope -1 frame per frame).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import ttc as ttc_mod
+from .config import Config
+from .data import EVAL_IMAGES, TTC_IMAGES, eval_image, eval_source, nasa_frames
+from .sequences import looming, rotation, translation, ttc_looming
+
+__all__ = ["PATTERNS", "PAPER", "pattern_levels", "evaluate_flow", "evaluate_ttc",
+           "evaluate_real", "opencv_flow_ttc"]
+
+#: Table 1 and Section 3.2 of the paper.
+PAPER = {
+    "voting": {"horizontal": 0.435, "translation2d": 0.712, "rotation": 0.815,
+               "looming": 0.740, "global": 0.676},
+    "forest": {"horizontal": 0.179, "translation2d": 0.320, "rotation": 0.519,
+               "looming": 0.658, "global": 0.419},
+    "ttc_rms_synthetic": 0.210,
+    "ttc_rms_real": 0.365,
+}
+
+PATTERNS = ("horizontal", "translation2d", "rotation", "looming")
+
+#: Speed levels of the 2-D patterns (the paper gives three each without values).
+TRANSLATION_2D = (2.0, 4.0, 6.0)    # px/frame, direction 30 deg + 30 deg x image index
+ROTATION = (0.01, 0.02, 0.03)        # rad/frame: 1.4, 2.9, 4.3 px/frame at the interior corner
+LOOMING = (0.01, 0.02, 0.03)         # expansion per frame: same speeds at the corner
+
+
+def pattern_levels(pattern: str) -> list:
+    if pattern == "horizontal":
+        return [float(v) for v in np.arange(-8.0, 8.0 + 1e-9, 0.5)]
+    return list({"translation2d": TRANSLATION_2D, "rotation": ROTATION,
+                 "looming": LOOMING}[pattern])
+
+
+def make_sequence(img: np.ndarray, pattern: str, level: float, index: int, n: int):
+    if pattern == "horizontal":
+        return translation(img, level, 0.0, n)
+    if pattern == "translation2d":
+        a = math.radians(30.0 + 30.0 * index)
+        return translation(img, level * math.cos(a), level * math.sin(a), n)
+    if pattern == "rotation":
+        return rotation(img, level, n)
+    return looming(img, level, n)
+
+
+def sample_grid(cfg: Config, shape, step: int = 10):
+    h, w = shape
+    m = cfg.margin
+    rows = np.array([r for r in range(0, h, step) if m <= r < h - m])
+    cols = np.array([c for c in range(0, w, step) if m <= c < w - m])
+    return rows, cols
+
+
+def _flow_errors(models: dict, cfg: Config, index: int, name: str, patterns, step: int):
+    img = eval_image(name, cfg.image_size)
+    rows, cols = sample_grid(cfg, img.shape, step)
+    out = []
+    for p in patterns:
+        for lv in pattern_levels(p):
+            seq = make_sequence(img, p, lv, index, cfg.nt)
+            gx = seq.flow[0][np.ix_(rows, cols)]
+            gy = seq.flow[1][np.ix_(rows, cols)]
+            for mname, model in models.items():
+                vx, vy, ox, oy = model.flow_window(seq.frames, rows, cols)
+                if p == "horizontal":
+                    err, ok = np.abs(vx - gx), ox
+                else:
+                    err, ok = np.hypot(vx - gx, vy - gy), ox & oy
+                speed = np.hypot(gx, gy)
+                out.append({"model": mname, "pattern": p, "level": lv, "image": name,
+                            "abs_err_sum": float(err[ok].sum()), "n": int(ok.sum()),
+                            "n_sampled": int(ok.size),
+                            "speed_sum": float(speed[ok].sum())})
+    return out
+
+
+def evaluate_flow(models: dict, cfg: Config, images=EVAL_IMAGES, patterns=PATTERNS,
+                  step: int = 10, jobs: int = 1, progress: bool = True) -> dict:
+    """Table 1 / Figures 2-3 for each model in ``models`` (name -> model)."""
+    from joblib import Parallel, delayed
+    from tqdm import tqdm
+
+    work = [(i, name) for i, name in enumerate(EVAL_IMAGES) if name in images]
+    rows = []
+    with Parallel(n_jobs=jobs, return_as="generator") as par:
+        it = par(delayed(_flow_errors)(models, cfg, i, n, patterns, step) for i, n in work)
+        for r in tqdm(it, total=len(work), desc="flow eval", unit="img", disable=not progress):
+            rows.extend(r)
+    result = {"protocol": {"images": [n for _, n in work], "step": step,
+                           "margin": cfg.margin, "nt": cfg.nt},
+              "models": {}}
+    for mname in models:
+        per = {}
+        for p in patterns:
+            levels = []
+            for lv in pattern_levels(p):
+                sel = [r for r in rows if r["model"] == mname and r["pattern"] == p
+                       and r["level"] == lv]
+                n = sum(r["n"] for r in sel)
+                levels.append({"level": lv,
+                               "mae": sum(r["abs_err_sum"] for r in sel) / max(n, 1),
+                               "coverage": n / max(sum(r["n_sampled"] for r in sel), 1)})
+            per[p] = {"mae": float(np.mean([x["mae"] for x in levels])), "levels": levels}
+        per["global"] = {"mae": float(np.mean([per[p]["mae"] for p in patterns]))}
+        result["models"][mname] = per
+    return result
+
+
+# --- TTC -----------------------------------------------------------------------------
+def opencv_flow_ttc(frames: np.ndarray, cfg: Config, method: str, masks: dict):
+    """Per-frame global TTC from OpenCV two-frame flow (Farneback or DIS).
+
+    The divergence, smoothing and TTC stages are the model's; flow validity is the
+    model's own flow validity at the same output frame (``masks``: frame -> bool map), so
+    both methods average over the same pixels.  Two-frame flow describes the instant
+    half a frame before the newest frame: latency 0.5 frame.
+    """
+    import cv2
+
+    c = cfg.replace(latency_frames=0.5)
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM) if method == "dis" else None
+    out = {}
+    for k, mask in masks.items():
+        a, b = frames[k - 1], frames[k]
+        if method == "farneback":
+            f = cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 4, 21, 5, 7, 1.5, 0)
+        else:
+            f = dis.calc(a, b, None)
+        div, ok = ttc_mod.divergence(f[..., 0].astype(np.float64), f[..., 1].astype(np.float64),
+                                     mask, mask)
+        div_s, valid = ttc_mod.smooth(div, ok, c)
+        out[k] = ttc_mod.global_ttc(ttc_mod.ttc_seconds(div_s, valid, c), c)
+    return out
+
+
+def _rms(est: dict, gt: np.ndarray, cfg: Config):
+    ks = [k for k, v in est.items() if cfg.ttc_min - 1e-9 <= gt[k] <= cfg.ttc_max + 1e-9]
+    d = np.array([est[k] - gt[k] for k in ks if np.isfinite(est[k])])
+    return (float(np.sqrt(np.mean(d**2))) if d.size else float("nan")), len(d), len(ks)
+
+
+def _ttc_one(model, cfg: Config, name: str, baselines: bool, frames_limit: int | None):
+    seq = ttc_looming(eval_source(name), shape=cfg.image_size, fps=cfg.fps)
+    frames = seq.frames if frames_limit is None else seq.frames[:frames_limit]
+    est, masks, valid_frac = {}, {}, {}
+    for r in model.run(frames):
+        est[r.frame] = ttc_mod.global_ttc(r.ttc, cfg)
+        masks[r.frame] = r.flow_valid
+        valid_frac[r.frame] = float(np.isfinite(ttc_mod.heat_value(r.ttc, cfg)).mean())
+    res = {"model": dict(zip(("rms", "n", "n_range"), _rms(est, seq.ttc, cfg))),
+           "frames": sorted(est), "gt": [float(seq.ttc[k]) for k in sorted(est)],
+           "est": {"model": [est[k] for k in sorted(est)]},
+           "valid_fraction": [valid_frac[k] for k in sorted(est)]}
+    if baselines:
+        for m in ("farneback", "dis"):
+            e = opencv_flow_ttc(frames, cfg, m, masks)
+            res[m] = dict(zip(("rms", "n", "n_range"), _rms(e, seq.ttc, cfg)))
+            res["est"][m] = [e[k] for k in sorted(est)]
+    return name, res
+
+
+def evaluate_ttc(model, cfg: Config, images=TTC_IMAGES, baselines: bool = True,
+                 jobs: int = 1, frames_limit: int | None = None, progress: bool = True):
+    """Figure 4: per-sequence and pooled RMS of the global TTC, with OpenCV baselines."""
+    from joblib import Parallel, delayed
+    from tqdm import tqdm
+
+    seqs = {}
+    with Parallel(n_jobs=jobs, return_as="generator") as par:
+        it = par(delayed(_ttc_one)(model, cfg, n, baselines, frames_limit) for n in images)
+        for name, r in tqdm(it, total=len(images), desc="ttc eval", unit="seq",
+                            disable=not progress):
+            seqs[name] = r
+    pooled = {}
+    for m in ["model"] + (["farneback", "dis"] if baselines else []):
+        sq, n = 0.0, 0
+        for r in seqs.values():
+            if r[m]["n"]:
+                sq += r[m]["rms"] ** 2 * r[m]["n"]
+                n += r[m]["n"]
+        pooled[m] = math.sqrt(sq / n) if n else float("nan")
+    return {"sequences": seqs, "pooled_rms": pooled,
+            "protocol": {"ttc0": 4.5, "fps": cfg.fps, "range": [cfg.ttc_min, cfg.ttc_max]}}
+
+
+def evaluate_real(model, cfg: Config, fps: float = 30.0) -> dict:
+    """Figure 5 analogue on the NASA Coke-can sequence."""
+    frames = nasa_frames()
+    c = cfg.replace(fps=fps)
+    ks, est = [], []
+    for r in model.run(frames):
+        ks.append(r.frame)
+        est.append(ttc_mod.global_ttc(ttc_mod.ttc_seconds(r.div_s, r.div_valid, c), c))
+    ks, est = np.array(ks), np.array(est)
+    ok = np.isfinite(est)
+    slope, icpt = (np.polyfit(ks[ok], est[ok], 1) if ok.sum() >= 2 else (np.nan, np.nan))
+    # Constant approach: TTC falls one frame per frame; fit only the offset.
+    off = np.mean(est[ok] + ks[ok] / fps) if ok.any() else np.nan
+    resid = est[ok] - (off - ks[ok] / fps)
+    return {"frames": ks.tolist(), "est": est.tolist(), "fps": fps,
+            "slope_s_per_frame": float(slope), "expected_slope": -1.0 / fps,
+            "intercept": float(icpt),
+            "rms_about_constant_approach": float(np.sqrt(np.mean(resid**2))) if ok.any() else float("nan")}

@@ -1,0 +1,173 @@
+"""Random-forest regressor of speed from motion energy: training, file format, traversal.
+
+Forest file (``.npz``, ``format = "tauflow-forest"``, ``version = 1``)
+-------------------------------------------------------------------------
+``feature``   (T, N) int16   feature index of a split node, -1 at a leaf
+``threshold`` (T, N) float64 go left when ``float32(x[feature]) <= threshold``
+``left``, ``right`` (T, N) int16  child node indices (-1 at a leaf); node 0 is the root
+``value``     (T, N) float64 leaf prediction, speed in pixels/frame
+``n_nodes``   (T,)  int32    nodes used by each tree (the rest is padding)
+``config``    JSON of the :class:`~tauflow.model.config.Config` the forest was trained for
+``meta``      JSON: seed, sample count, training images, library versions
+
+The same trees serve both channels (the vertical channel's features are the horizontal
+ones of the transposed image).  ``Forest.predict`` walks the trees level by level exactly
+as scikit-learn does (float32 features), so it reproduces ``RandomForestRegressor``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .config import Config
+
+__all__ = ["Forest", "FORMAT", "VERSION", "default_forest_path", "load_default"]
+
+FORMAT = "tauflow-forest"
+VERSION = 1
+
+
+class ForestError(ValueError):
+    """A forest file that is not one, or does not fit the configuration."""
+
+
+@dataclass
+class Forest:
+    feature: np.ndarray
+    threshold: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    value: np.ndarray
+    n_nodes: np.ndarray
+    config: Config
+    meta: dict
+
+    @property
+    def n_trees(self) -> int:
+        return self.feature.shape[0]
+
+    def depths(self) -> np.ndarray:
+        """Depth (split nodes on the longest root-to-leaf path) of each tree."""
+        out = []
+        for t in range(self.n_trees):
+            depth = np.zeros(self.n_nodes[t], dtype=int)
+            for n in range(self.n_nodes[t]):  # children always follow parents (preorder)
+                if self.feature[t, n] >= 0:
+                    depth[self.left[t, n]] = depth[self.right[t, n]] = depth[n] + 1
+            out.append(depth.max())
+        return np.array(out)
+
+    def n_splits(self) -> np.ndarray:
+        return (self.feature >= 0).sum(axis=1)
+
+    def leaf_index(self, x: np.ndarray) -> np.ndarray:
+        """(T, n) leaf node reached in each tree by each row of ``x`` (n, features)."""
+        x = np.asarray(x, dtype=np.float32)
+        n = x.shape[0]
+        t = np.arange(self.n_trees)[:, None]
+        rows = np.arange(n)[None, :]
+        node = np.zeros((self.n_trees, n), dtype=np.int64)
+        for _ in range(int(self.depths().max()) + 1 if n else 0):
+            f = self.feature[t, node]
+            split = f >= 0
+            if not split.any():
+                break
+            xv = x[rows, np.maximum(f, 0)]
+            go_left = xv <= self.threshold[t, node]
+            child = np.where(go_left, self.left[t, node], self.right[t, node])
+            node = np.where(split, child, node)
+        return node
+
+    def tree_values(self, x: np.ndarray) -> np.ndarray:
+        """(T, n) prediction of each tree."""
+        node = self.leaf_index(x)
+        return self.value[np.arange(self.n_trees)[:, None], node]
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return self.tree_values(x).mean(axis=0)
+
+    # --- conversion and files ------------------------------------------------------
+    @classmethod
+    def from_sklearn(cls, model, config: Config, meta: dict | None = None) -> "Forest":
+        trees = [e.tree_ for e in model.estimators_]
+        size = max(t.node_count for t in trees)
+        T = len(trees)
+        feature = np.full((T, size), -1, np.int16)
+        left = np.full((T, size), -1, np.int16)
+        right = np.full((T, size), -1, np.int16)
+        threshold = np.zeros((T, size))
+        value = np.zeros((T, size))
+        for i, t in enumerate(trees):
+            n = t.node_count
+            leaf = t.children_left[:n] < 0
+            feature[i, :n] = np.where(leaf, -1, t.feature[:n])
+            left[i, :n] = t.children_left[:n]
+            right[i, :n] = t.children_right[:n]
+            threshold[i, :n] = np.where(leaf, 0.0, t.threshold[:n])
+            value[i, :n] = t.value[:n, 0, 0]
+        nn = np.array([t.node_count for t in trees], np.int32)
+        return cls(feature, threshold, left, right, value, nn, config, dict(meta or {}))
+
+    def save(self, path) -> None:
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(
+            path, format=FORMAT, version=VERSION,
+            feature=self.feature, threshold=self.threshold, left=self.left,
+            right=self.right, value=self.value, n_nodes=self.n_nodes,
+            config=json.dumps(self.config.describe(), sort_keys=True),
+            meta=json.dumps(self.meta, sort_keys=True),
+        )
+
+    @classmethod
+    def load(cls, path) -> "Forest":
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                if str(z["format"]) != FORMAT:
+                    raise ForestError(f"{path}: not a tauflow forest file")
+                if int(z["version"]) != VERSION:
+                    raise ForestError(f"{path}: forest format version {int(z['version'])}, "
+                                      f"this tauflow reads version {VERSION}")
+                cfg = Config.from_dict(json.loads(str(z["config"])))
+                f = cls(z["feature"], z["threshold"], z["left"], z["right"], z["value"],
+                        z["n_nodes"], cfg, json.loads(str(z["meta"])))
+        except (OSError, KeyError, ValueError) as e:
+            if isinstance(e, ForestError):
+                raise
+            raise ForestError(f"cannot read forest {path}: {e}") from None
+        f.check()
+        return f
+
+    def check(self) -> None:
+        """Structural checks: the bounds that the hardware relies on."""
+        cfg = self.config
+        if (self.n_splits() > cfg.max_splits).any():
+            raise ForestError(f"a tree has more than {cfg.max_splits} splits")
+        if (self.depths() > cfg.max_depth).any():
+            raise ForestError(f"a tree is deeper than {cfg.max_depth}")
+        if self.feature.max() >= cfg.n_features:
+            raise ForestError("a split uses a feature index beyond the configuration's")
+
+
+def default_forest_path(cfg: Config | None = None) -> Path:
+    from .config import DEFAULT
+    cfg = DEFAULT if cfg is None else cfg
+    return Path(__file__).resolve().parent / "forests" / f"{cfg.name}-{cfg.feature}.npz"
+
+
+def load_default(cfg: Config | None = None) -> Forest:
+    """The forest shipped for ``cfg`` (default configuration if omitted)."""
+    from .config import DEFAULT
+    cfg = DEFAULT if cfg is None else cfg
+    path = default_forest_path(cfg)
+    if not path.exists():
+        raise ForestError(f"no shipped forest for configuration {cfg.name!r} "
+                          f"({path.name}); run `tauflow train`")
+    f = Forest.load(path)
+    if f.config != cfg:
+        raise ForestError(f"{path.name} was trained for another configuration")
+    return f

@@ -1,0 +1,73 @@
+"""Divergence (Eq. 4), validity, NS x NS smoothing and TTC (Eq. 5): float reference."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import Config
+
+__all__ = ["divergence", "box_sum", "smooth", "ttc_seconds", "heat_value", "global_ttc"]
+
+
+def divergence(vx, vy, valid_x, valid_y):
+    """Central-difference divergence and its validity.
+
+    ``div(y, x) = (vx(y, x+1) - vx(y, x-1)) / 2 + (vy(y+1, x) - vy(y-1, x)) / 2``, valid
+    only where all four flow components are valid; the one-pixel frame edge is invalid.
+    """
+    div = np.zeros(vx.shape)
+    ok = np.zeros(vx.shape, dtype=bool)
+    div[1:-1, 1:-1] = ((vx[1:-1, 2:] - vx[1:-1, :-2]) + (vy[2:, 1:-1] - vy[:-2, 1:-1])) / 2
+    ok[1:-1, 1:-1] = (valid_x[1:-1, 2:] & valid_x[1:-1, :-2]
+                      & valid_y[2:, 1:-1] & valid_y[:-2, 1:-1])
+    div[~ok] = 0.0
+    return div, ok
+
+
+def box_sum(a: np.ndarray, n: int) -> np.ndarray:
+    """Sum over the ``n x n`` window centred on each pixel, zero outside the frame."""
+    r = n // 2
+    p = np.pad(a, ((r + 1, r), (r + 1, r)))
+    c = p.cumsum(0).cumsum(1)
+    return c[n:, n:] - c[:-n, n:] - c[n:, :-n] + c[:-n, :-n]
+
+
+def smooth(div: np.ndarray, ok: np.ndarray, cfg: Config):
+    """Mean of the valid divergence over the NS x NS neighbourhood.
+
+    Invalid when more than ``invalid_fraction`` of the neighbourhood (pixels outside the
+    frame included) is invalid.
+    """
+    n = cfg.smooth
+    s = box_sum(np.where(ok, div, 0.0), n)
+    count = box_sum(ok.astype(np.int64), n)
+    valid = (n * n - count) <= cfg.max_invalid
+    mean = np.where(valid, s / np.maximum(count, 1), 0.0)
+    return mean, valid
+
+
+def ttc_seconds(div_s: np.ndarray, valid: np.ndarray, cfg: Config) -> np.ndarray:
+    """Eq. (5) in seconds: ``(2 / div - latency) / fps``.
+
+    NaN where invalid, +inf where the divergence is not positive (nothing approaches);
+    not below 0 (a collision the latency term places in the past is imminent).
+    """
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (2.0 / div_s - cfg.latency) / cfg.fps
+    t = np.where(div_s > 0, np.maximum(t, 0.0), np.inf)
+    return np.where(valid, t, np.nan)
+
+
+def heat_value(ttc: np.ndarray, cfg: Config) -> np.ndarray:
+    """The value a TTC map shows: clamped to [ttc_min, ttc_max], NaN stays invalid."""
+    return np.clip(ttc, cfg.ttc_min, cfg.ttc_max)
+
+
+def global_ttc(ttc: np.ndarray, cfg: Config) -> float:
+    """Global average of the valid (clamped) TTC of one frame, as the paper's Figure 4.
+
+    NaN when no pixel is valid.
+    """
+    v = heat_value(ttc, cfg)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else float("nan")
