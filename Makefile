@@ -41,3 +41,6 @@ train: $(STAMP)
 
 clean:
 	rm -rf build
+
+ablate: $(STAMP)
+	$(VENV)/bin/tauflow ablate --out build/eval

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import DEFAULT, Config
+from .config import DEFAULT, PRESETS, Config
 from .data import DataError
 from .forest import Forest, ForestError, default_forest_path, load_default
 
@@ -22,10 +22,7 @@ class UsageError(ValueError):
 
 
 def _config(args) -> Config:
-    cfg = DEFAULT
-    if getattr(args, "feature", None):
-        cfg = cfg.replace(feature=args.feature)
-    return cfg
+    return PRESETS[getattr(args, "preset", None) or "default"]
 
 
 def _model(args, cfg: Config, method: str = "forest"):
@@ -68,7 +65,10 @@ def cmd_eval(args) -> int:
     cfg = _config(args)
     out = Path(args.out)
     if args.what == "flow":
-        models = {"forest": _model(args, cfg), "voting": _model(args, cfg, "voting")}
+        models = {"forest": _model(args, cfg)}
+        if cfg is DEFAULT and not args.forest:
+            models["forest (paper preset)"] = _model(args, PRESETS["paper"])
+        models["voting"] = _model(args, cfg, "voting")
         cfg = models["forest"].cfg
         images = evaluate.EVAL_IMAGES[: args.images] if args.images else evaluate.EVAL_IMAGES
         res = evaluate.evaluate_flow(models, cfg, images=images, jobs=args.jobs,
@@ -88,6 +88,46 @@ def cmd_eval(args) -> int:
         _write_json(out / "ttc.json", res)
         plots.ttc_plots(res, out)
         print(plots.ttc_table(res))
+    return 0
+
+
+# --- ablate ---------------------------------------------------------------------------
+#: Each variant changes one choice of the default configuration.
+ABLATIONS = {
+    "default": {},
+    "raw energies (paper)": {"feature": "raw"},
+    "no opponent features": {"opponent": False},
+    "square speed distribution (paper)": {"train_speeds": "square"},
+    "translation-only training (paper)": {"train_affine": 0.0},
+    "sigma_S = NS/6": {"sigma_s": DEFAULT.ns / 6},
+    "both channels to the trees": {"cross_channel": True},
+}
+
+
+def cmd_ablate(args) -> int:
+    """Table 1 protocol on validation views of the training photographs, per variant."""
+    from . import evaluate
+    from .data import validation_images
+    from .pipeline import FloatModel
+    from .train import cached_training_set, fit
+
+    val = dict(validation_images(args.images))
+    names = args.only or list(ABLATIONS)
+    rows = {}
+    for name in names:
+        if name not in ABLATIONS:
+            raise UsageError(f"unknown variant {name!r}; known: {', '.join(ABLATIONS)}")
+        cfg = DEFAULT.replace(**ABLATIONS[name])
+        X, y, _ = cached_training_set(cfg, 0, args.jobs, not args.quiet)
+        forest, _ = fit(X, y, cfg, 0, args.jobs)
+        models = {"forest": FloatModel(cfg, forest), "voting": FloatModel(cfg, None, "voting")}
+        res = evaluate.evaluate_flow(models, cfg, jobs=args.jobs, progress=not args.quiet,
+                                     arrays=val)
+        rows[name] = {m: {p: r[p]["mae"] for p in list(evaluate.PATTERNS) + ["global"]}
+                      for m, r in res["models"].items()}
+        print(f"{name:<36} forest {rows[name]['forest']['global']:.3f}  "
+              f"voting {rows[name]['voting']['global']:.3f}", flush=True)
+    _write_json(Path(args.out) / "ablation.json", rows)
     return 0
 
 
@@ -165,8 +205,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     def common(sp, jobs=True):
         sp.add_argument("--forest", help="forest file (default: the shipped one)")
-        sp.add_argument("--feature", choices=("raw", "normalized"),
-                        help="feature transform (selects the shipped forest)")
+        sp.add_argument("--preset", choices=tuple(PRESETS),
+                        help="configuration and its shipped forest (default: default; "
+                             "paper: raw energies, square speed distribution)")
         sp.add_argument("--model", choices=("float", "fixed"), default="float")
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
         if jobs:
@@ -176,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--seed", type=int, default=0)
     sp.add_argument("--samples", type=int, help="training samples (default: the paper's)")
     sp.add_argument("--out", help="forest file (default: the shipped one)")
-    sp.add_argument("--feature", choices=("raw", "normalized"))
+    sp.add_argument("--preset", choices=tuple(PRESETS))
     sp.add_argument("--jobs", type=int, default=-1)
     sp.add_argument("--quiet", action="store_true")
     sp.set_defaults(func=cmd_train)
@@ -189,6 +230,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--no-baselines", action="store_true", help="skip the OpenCV baselines")
     common(sp)
     sp.set_defaults(func=cmd_eval)
+
+    sp = sub.add_parser("ablate", help="design choices measured on validation images")
+    sp.add_argument("--out", default="build/eval")
+    sp.add_argument("--images", type=int, default=12, help="validation views")
+    sp.add_argument("--only", nargs="+", help="variants to run (default: all)")
+    sp.add_argument("--jobs", type=int, default=2)
+    sp.add_argument("--quiet", action="store_true")
+    sp.set_defaults(func=cmd_ablate)
 
     sp = sub.add_parser("bench", help="frames per second of the model at 320x240")
     sp.add_argument("--frames", type=int, default=5)

@@ -31,7 +31,7 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["Config", "DEFAULT", "small_config"]
+__all__ = ["Config", "DEFAULT", "PAPER", "PRESETS", "small_config"]
 
 #: Frequency at which a Gaussian's frequency response falls to one half, times sigma.
 _HALF_POWER = math.sqrt(math.log(2.0) / (2.0 * math.pi**2))
@@ -73,8 +73,13 @@ class Config:
     fs: tuple[float, ...] = (0.025, 0.05, 0.075, 0.1)
     sigma_s: float | None = None
     energy_threshold: float = 1e-5
-    #: "raw": the paper's energies; "normalized": log2(E / sum E) per channel.
-    feature: str = "raw"
+    #: "raw": the paper's energies; "normalized": log2(E / sum E) per channel (default:
+    #: better on every pattern of the Table 1 protocol, see README).
+    feature: str = "normalized"
+    #: Append opponent features log2 E(fS, +fT) - log2 E(fS, -fT), fT > 0.
+    opponent: bool = True
+    #: Feed the orthogonal channel's features to the trees too (2 x n_features inputs).
+    cross_channel: bool = False
     # --- random forest -------------------------------------------------------------
     n_trees: int = 20
     max_splits: int = 500
@@ -84,6 +89,14 @@ class Config:
     train_samples: int = 200_000
     train_locations: int = 10
     train_speed: float = 8.5
+    #: "square": (vx, vy) uniform in [-train_speed, train_speed]^2 (the paper);
+    #: "polar": direction uniform, speed uniform in [0, train_speed].
+    train_speeds: str = "polar"
+    #: Fraction of training sequences whose motion is locally affine (translation plus
+    #: expansion and rotation, each rate uniform in +-train_affine_rate per frame) rather
+    #: than a pure translation; the label is the flow at the sample pixel.
+    train_affine: float = 0.5
+    train_affine_rate: float = 0.05
     train_images: int = 30
     image_size: tuple[int, int] = (240, 320)  # (height, width) of the paper's frames
     # --- weighted voting baseline (Eq. 6) -----------------------------------------------
@@ -99,13 +112,15 @@ class Config:
     ttc_max: float = 5.0
     ttc_step: float = 0.1
     border: bool = True
-    name: str = field(default="paper", compare=False)
+    name: str = field(default="default", compare=False)
 
     def __post_init__(self):
         for attr in ("dog_size", "nt", "ns"):
             v = getattr(self, attr)
             if v < 3 or v % 2 == 0:
                 raise ValueError(f"{attr} must be odd and at least 3, got {v}")
+        if self.train_speeds not in ("square", "polar"):
+            raise ValueError(f"train_speeds must be 'square' or 'polar', got {self.train_speeds!r}")
         if self.feature not in ("raw", "normalized"):
             raise ValueError(f"feature must be 'raw' or 'normalized', got {self.feature!r}")
         if not 0 < self.dog_band[0] < self.dog_band[1] <= 0.5:
@@ -133,6 +148,13 @@ class Config:
     def n_features(self) -> int:
         """Features per channel: one energy per (fT, fS) pair, index ``iT * len(fs) + iS``."""
         return len(self.ft) * len(self.fs)
+
+    @property
+    def n_inputs(self) -> int:
+        """Forest inputs per sample: own channel's features (energies, then opponents),
+        then the other channel's if crossed."""
+        own = self.n_features + (self.ft_count * len(self.fs) if self.opponent else 0)
+        return own * (2 if self.cross_channel else 1)
 
     @cached_property
     def feature_freqs(self) -> np.ndarray:
@@ -224,6 +246,12 @@ class Config:
 
 
 DEFAULT = Config()
+
+#: The paper's setup exactly: raw energies only, speeds uniform over the square.
+PAPER = Config(feature="raw", opponent=False, train_speeds="square", train_affine=0.0,
+               name="paper")
+
+PRESETS = {"default": DEFAULT, "paper": PAPER}
 
 
 def small_config(**changes) -> Config:

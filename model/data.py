@@ -16,7 +16,7 @@ from PIL import Image
 
 __all__ = [
     "EVAL_IMAGES", "TTC_IMAGES", "data_dir", "load_gray", "eval_image", "eval_source",
-    "nasa_frames", "training_images",
+    "nasa_frames", "training_images", "validation_images",
 ]
 
 EVAL_IMAGES = ("Army", "Backyard", "Basketball", "Dumptruck", "Evergreen", "Grove",
@@ -101,6 +101,20 @@ def training_images(count: int = 30, size=(240, 320)) -> list[tuple[str, np.ndar
     Each photograph gives a whole-image resize, then crops of its quadrants at 3/4 of
     its size, taken in turn across photographs until ``count`` images exist.
     """
+    return _views(count, size)
+
+
+def validation_images(count: int = 12, size=(240, 320)) -> list[tuple[str, np.ndarray]]:
+    """``count`` views that follow the training views in :func:`training_images`' order.
+
+    For choosing between designs without looking at the evaluation images (they overlap
+    the training photographs in content, so they judge designs, not final accuracy).
+    """
+    from .config import DEFAULT
+    return _views(DEFAULT.train_images + count, size)[DEFAULT.train_images:]
+
+
+def _views(count: int, size) -> list[tuple[str, np.ndarray]]:
     h, w = size
     photos = _photographs()
     views = []

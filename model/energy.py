@@ -15,7 +15,8 @@ import numpy as np
 
 from .config import Config
 
-__all__ = ["conv_matrix", "dog", "temporal", "spatial_energy", "channel_features", "to_float"]
+__all__ = ["conv_matrix", "dog", "temporal", "spatial_energy", "channel_features", "forest_inputs",
+           "to_float"]
 
 
 def conv_matrix(taps: np.ndarray, n: int, rows: np.ndarray | None = None) -> np.ndarray:
@@ -98,6 +99,10 @@ def spatial_energy(it: np.ndarray, cfg: Config, rows=None, cols=None):
     return ex.reshape(shape), ey.reshape(shape)
 
 
+#: Scale of raw-energy features (exact in binary floating point).
+RAW_SCALE = 2.0**30
+
+
 def channel_features(energy: np.ndarray, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
     """Per-pixel feature vectors and totals from ``(n_features, ...)`` energies.
 
@@ -107,7 +112,34 @@ def channel_features(energy: np.ndarray, cfg: Config) -> tuple[np.ndarray, np.nd
     """
     total = energy.sum(axis=0)
     f = np.moveaxis(energy, 0, -1)
+    tiny = np.finfo(np.float64).tiny
+    log = np.log2(np.maximum(f, tiny))
     if cfg.feature == "normalized":
-        tiny = np.finfo(np.float64).tiny
-        f = np.log2(np.maximum(f, tiny)) - np.log2(np.maximum(total, tiny))[..., None]
+        f = log - np.log2(np.maximum(total, tiny))[..., None]
+    else:
+        # scikit-learn never splits between values closer than 1e-7 (its
+        # FEATURE_THRESHOLD), and raw energies are of order 1e-5: scale them by a power
+        # of two, which changes no comparison a tree makes.
+        f = f * RAW_SCALE
+    if cfg.opponent:
+        # Motion opponency: log2 E(fS, +fT) - log2 E(fS, -fT) for fT > 0.
+        nfs, c = len(cfg.fs), cfg.ft_count
+        lg = log.reshape(*log.shape[:-1], 2 * c + 1, nfs)
+        opp = lg[..., c + 1:, :] - lg[..., c - 1::-1, :]
+        f = np.concatenate([f, opp.reshape(*log.shape[:-1], c * nfs)], axis=-1)
+    return f, total
+
+
+def forest_inputs(own: np.ndarray, other: np.ndarray, cfg: Config):
+    """Forest input vectors ``(..., n_inputs)`` and own-channel totals for one channel.
+
+    ``own`` and ``other`` are ``(n_features, ...)`` energies of the channel whose speed is
+    wanted and of the orthogonal one.  With ``cfg.cross_channel`` the other channel's
+    features follow the own ones, so a tree knows the perpendicular motion; the same
+    trees still serve both channels (swap the roles for the vertical speed).
+    """
+    f, total = channel_features(own, cfg)
+    if cfg.cross_channel:
+        g, _ = channel_features(other, cfg)
+        f = np.concatenate([f, g], axis=-1)
     return f, total

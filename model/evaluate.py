@@ -42,28 +42,29 @@ PAPER = {
 
 PATTERNS = ("horizontal", "translation2d", "rotation", "looming")
 
-#: Speed levels of the 2-D patterns (the paper gives three each without values).
-TRANSLATION_2D = (2.0, 4.0, 6.0)    # px/frame, direction 30 deg + 30 deg x image index
-ROTATION = (0.01, 0.02, 0.03)        # rad/frame: 1.4, 2.9, 4.3 px/frame at the interior corner
-LOOMING = (0.01, 0.02, 0.03)         # expansion per frame: same speeds at the corner
+#: Speed levels of the 2-D patterns (the paper gives three each without values): the
+#: largest speed, in px/frame, over the sampled pixels.  2-D translation moves at
+#: 30 deg + 30 deg x (image index); rotation and looming are about the frame centre.
+LEVELS_2D = (2.0, 4.0, 6.0)
 
 
 def pattern_levels(pattern: str) -> list:
     if pattern == "horizontal":
         return [float(v) for v in np.arange(-8.0, 8.0 + 1e-9, 0.5)]
-    return list({"translation2d": TRANSLATION_2D, "rotation": ROTATION,
-                 "looming": LOOMING}[pattern])
+    return list(LEVELS_2D)
 
 
-def make_sequence(img: np.ndarray, pattern: str, level: float, index: int, n: int):
+def make_sequence(img: np.ndarray, pattern: str, level: float, index: int, n: int,
+                  r_max: float):
+    """Sequence of ``pattern`` at ``level``; ``r_max``: farthest sampled pixel from the centre."""
     if pattern == "horizontal":
         return translation(img, level, 0.0, n)
     if pattern == "translation2d":
         a = math.radians(30.0 + 30.0 * index)
         return translation(img, level * math.cos(a), level * math.sin(a), n)
     if pattern == "rotation":
-        return rotation(img, level, n)
-    return looming(img, level, n)
+        return rotation(img, level / r_max, n)
+    return looming(img, level / r_max, n)
 
 
 def sample_grid(cfg: Config, shape, step: int = 10):
@@ -74,13 +75,16 @@ def sample_grid(cfg: Config, shape, step: int = 10):
     return rows, cols
 
 
-def _flow_errors(models: dict, cfg: Config, index: int, name: str, patterns, step: int):
-    img = eval_image(name, cfg.image_size)
+def _flow_errors(models: dict, cfg: Config, index: int, name: str, patterns, step: int,
+                 img=None):
+    img = eval_image(name, cfg.image_size) if img is None else img
     rows, cols = sample_grid(cfg, img.shape, step)
+    h, w = img.shape
+    r_max = math.hypot(max(abs(rows - (h - 1) / 2)), max(abs(cols - (w - 1) / 2)))
     out = []
     for p in patterns:
         for lv in pattern_levels(p):
-            seq = make_sequence(img, p, lv, index, cfg.nt)
+            seq = make_sequence(img, p, lv, index, cfg.nt, r_max)
             gx = seq.flow[0][np.ix_(rows, cols)]
             gy = seq.flow[1][np.ix_(rows, cols)]
             for mname, model in models.items():
@@ -98,18 +102,27 @@ def _flow_errors(models: dict, cfg: Config, index: int, name: str, patterns, ste
 
 
 def evaluate_flow(models: dict, cfg: Config, images=EVAL_IMAGES, patterns=PATTERNS,
-                  step: int = 10, jobs: int = 1, progress: bool = True) -> dict:
-    """Table 1 / Figures 2-3 for each model in ``models`` (name -> model)."""
+                  step: int = 10, jobs: int = 1, progress: bool = True,
+                  arrays: dict | None = None) -> dict:
+    """Table 1 / Figures 2-3 for each model in ``models`` (name -> model).
+
+    ``arrays`` (name -> 320x240 image) replaces the Middlebury images, e.g. by
+    :func:`~tauflow.model.data.validation_images` for choosing designs.
+    """
     from joblib import Parallel, delayed
     from tqdm import tqdm
 
-    work = [(i, name) for i, name in enumerate(EVAL_IMAGES) if name in images]
+    if arrays is None:
+        work = [(i, name, None) for i, name in enumerate(EVAL_IMAGES) if name in images]
+    else:
+        work = [(i, name, a) for i, (name, a) in enumerate(arrays.items())]
     rows = []
     with Parallel(n_jobs=jobs, return_as="generator") as par:
-        it = par(delayed(_flow_errors)(models, cfg, i, n, patterns, step) for i, n in work)
+        it = par(delayed(_flow_errors)(models, cfg, i, n, patterns, step, a)
+                 for i, n, a in work)
         for r in tqdm(it, total=len(work), desc="flow eval", unit="img", disable=not progress):
             rows.extend(r)
-    result = {"protocol": {"images": [n for _, n in work], "step": step,
+    result = {"protocol": {"images": [n for _, n, _ in work], "step": step,
                            "margin": cfg.margin, "nt": cfg.nt},
               "models": {}}
     for mname in models:
@@ -206,21 +219,38 @@ def evaluate_ttc(model, cfg: Config, images=TTC_IMAGES, baselines: bool = True,
             "protocol": {"ttc0": 4.5, "fps": cfg.fps, "range": [cfg.ttc_min, cfg.ttc_max]}}
 
 
+def _trend(ks: np.ndarray, est: np.ndarray, fps: float) -> dict:
+    ok = np.isfinite(est)
+    if ok.sum() < 2:
+        return {"slope_s_per_frame": float("nan"), "intercept": float("nan"),
+                "rms_about_constant_approach": float("nan")}
+    slope, icpt = np.polyfit(ks[ok], est[ok], 1)
+    # Constant approach: TTC falls one frame per frame; fit only the offset.
+    off = np.mean(est[ok] + ks[ok] / fps)
+    resid = est[ok] - (off - ks[ok] / fps)
+    return {"slope_s_per_frame": float(slope), "intercept": float(icpt),
+            "rms_about_constant_approach": float(np.sqrt(np.mean(resid**2)))}
+
+
 def evaluate_real(model, cfg: Config, fps: float = 30.0) -> dict:
-    """Figure 5 analogue on the NASA Coke-can sequence."""
+    """Figure 5 analogue on the NASA Coke-can sequence.
+
+    Besides the paper's global average of clamped TTC, the TTC of the frame's mean
+    valid divergence is reported unclamped (the sequence's TTC lies near or beyond the
+    table's 5 s at 30 fps).
+    """
     frames = nasa_frames()
     c = cfg.replace(fps=fps)
-    ks, est = [], []
+    ks, est, est_div = [], [], []
     for r in model.run(frames):
         ks.append(r.frame)
         est.append(ttc_mod.global_ttc(ttc_mod.ttc_seconds(r.div_s, r.div_valid, c), c))
-    ks, est = np.array(ks), np.array(est)
-    ok = np.isfinite(est)
-    slope, icpt = (np.polyfit(ks[ok], est[ok], 1) if ok.sum() >= 2 else (np.nan, np.nan))
-    # Constant approach: TTC falls one frame per frame; fit only the offset.
-    off = np.mean(est[ok] + ks[ok] / fps) if ok.any() else np.nan
-    resid = est[ok] - (off - ks[ok] / fps)
-    return {"frames": ks.tolist(), "est": est.tolist(), "fps": fps,
-            "slope_s_per_frame": float(slope), "expected_slope": -1.0 / fps,
-            "intercept": float(icpt),
-            "rms_about_constant_approach": float(np.sqrt(np.mean(resid**2))) if ok.any() else float("nan")}
+        d = r.div_s[r.div_valid]
+        est_div.append(float((2.0 / d.mean() - c.latency) / fps) if d.size and d.mean() > 0
+                       else float("nan"))
+    ks = np.array(ks)
+    out = {"frames": ks.tolist(), "est": est, "est_mean_div": est_div, "fps": fps,
+           "expected_slope": -1.0 / fps}
+    out.update(_trend(ks, np.array(est), fps))
+    out["mean_div"] = _trend(ks, np.array(est_div), fps)
+    return out

@@ -149,14 +149,14 @@ class Forest:
             raise ForestError(f"a tree has more than {cfg.max_splits} splits")
         if (self.depths() > cfg.max_depth).any():
             raise ForestError(f"a tree is deeper than {cfg.max_depth}")
-        if self.feature.max() >= cfg.n_features:
+        if self.feature.max() >= cfg.n_inputs:
             raise ForestError("a split uses a feature index beyond the configuration's")
 
 
 def default_forest_path(cfg: Config | None = None) -> Path:
     from .config import DEFAULT
     cfg = DEFAULT if cfg is None else cfg
-    return Path(__file__).resolve().parent / "forests" / f"{cfg.name}-{cfg.feature}.npz"
+    return Path(__file__).resolve().parent / "forests" / f"{cfg.name}.npz"
 
 
 def load_default(cfg: Config | None = None) -> Forest:

@@ -80,7 +80,9 @@ class FloatModel:
         if method == "forest":
             if forest is None:
                 raise ValueError("the forest method needs a forest")
-            if forest.config.n_features != cfg.n_features or forest.config.feature != cfg.feature:
+            fc = forest.config
+            if ((fc.n_inputs, fc.feature, fc.opponent, fc.cross_channel)
+                    != (cfg.n_inputs, cfg.feature, cfg.opponent, cfg.cross_channel)):
                 raise ValueError("forest was trained on other features than this configuration's")
         self.cfg = cfg
         self.forest = forest
@@ -96,9 +98,10 @@ class FloatModel:
         it = energy.temporal(dogs, self.cfg)
         return energy.spatial_energy(it, self.cfg, rows, cols)
 
-    def speed(self, e: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Speed and validity of one channel from its ``(n_features, R, C)`` energies."""
-        feats, total = energy.channel_features(e, self.cfg)
+    def speed(self, e: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Speed and validity of one channel from its ``(n_features, R, C)`` energies
+        (``other``: the orthogonal channel's)."""
+        feats, total = energy.forest_inputs(e, other, self.cfg)
         shape = total.shape
         if self.method == "voting":
             v = vote(np.moveaxis(e, 0, -1).reshape(-1, e.shape[0]), self.cfg, self._weights)
@@ -116,8 +119,8 @@ class FloatModel:
 
     def flow_from_dogs(self, dogs, rows=None, cols=None):
         ex, ey = self.energies(dogs, rows, cols)
-        vx, ok_x = self.speed(ex)
-        vy, ok_y = self.speed(ey)
+        vx, ok_x = self.speed(ex, ey)
+        vy, ok_y = self.speed(ey, ex)
         inside = self._inside(dogs.shape[-2:], rows, cols)
         return vx, vy, ok_x & inside, ok_y & inside
 

@@ -87,6 +87,11 @@ def ttc_table(res: dict) -> str:
                      f"{rl['expected_slope']:.4f}), RMS about the constant-approach line "
                      f"{rl['rms_about_constant_approach']:.3f} s (paper, its own real "
                      f"sequence: {res['paper']['ttc_rms_real']:.3f} s)")
+        md = rl["mean_div"]
+        lines.append(f"  unclamped, from the mean divergence: TTC {np.nanmin(rl['est_mean_div']):.2f}"
+                     f"..{np.nanmax(rl['est_mean_div']):.2f} s, slope "
+                     f"{md['slope_s_per_frame']:.4f} s/frame, RMS about the constant-approach "
+                     f"line {md['rms_about_constant_approach']:.3f} s")
     return "\n".join(lines)
 
 
@@ -110,12 +115,13 @@ def ttc_plots(res: dict, out: Path) -> None:
     if "real" in res:
         ax = axes[-1]
         rl = res["real"]
-        ax.plot(rl["frames"], rl["est"], "o-", ms=3, label="model")
+        ax.plot(rl["frames"], rl["est"], "o-", ms=3, label="model (clamped mean)")
+        ax.plot(rl["frames"], rl["est_mean_div"], "s-", ms=3, label="from mean divergence")
         k = np.array(rl["frames"])
         ax.plot(k, rl["intercept"] + rl["slope_s_per_frame"] * k, "k:", label="linear fit")
-        ax.set_title("NASA Coke can (real)")
+        ax.set_title("NASA Coke can (real, 30 fps assumed)")
         ax.set_xlabel("frame")
-        ax.set_ylim(0, 5.5)
+        ax.set_ylim(0, max(5.5, np.nanmax(rl["est_mean_div"]) * 1.1))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle("Figure 4/5: global average TTC per frame")

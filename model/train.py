@@ -54,15 +54,36 @@ def translated_patches(coeffs: np.ndarray, pad: int, py: int, px: int, vx: float
     return to_uint8(out)
 
 
-def patch_features(coeffs: np.ndarray, pad: int, points: np.ndarray, vx: float, vy: float,
-                   cfg: Config) -> tuple[np.ndarray, np.ndarray]:
-    """Features of both channels at ``points`` ((n, 2) as (y, x)) of a translation.
+def affine_patches(coeffs: np.ndarray, pad: int, py: int, px: int, v0, a: float, w: float,
+                   radius: int, n: int) -> np.ndarray:
+    """``(n, 2r+1, 2r+1)`` uint8 frames around (py, px) of the locally affine motion
+    ``v(p) = v0 + (a I + w J)(p - p0)``, ``J`` the quarter turn (x, y) -> (-y, x).
 
-    Returns ``(fx, fy)``, each ``(n, n_features)`` raw energies.
+    Frame ``t`` samples the image where the particle now at ``q`` was at ``t = 0``:
+    ``p0 + e^{-At}(q - p0) + (e^{-At} - I) A^{-1} v0``, with ``e^{At} = e^{at} R(wt)``.
     """
+    off = np.arange(2 * radius + 1) - radius
+    dy, dx = np.meshgrid(off, off, indexing="ij")
+    vx0, vy0 = v0
+    out = []
+    for t in np.arange(n) - n // 2:
+        s, th = np.exp(-a * t), -w * t
+        c_, s_ = s * np.cos(th), s * np.sin(th)          # e^{-At} = [[c, -s], [s, c]]
+        # (e^{-At} - I) A^{-1} v0 by the series sum_k (-t)^k A^(k-1) / k!  (A may be 0)
+        gx, gy, term = 0.0, 0.0, np.array([vx0, vy0], dtype=float)
+        for k in range(1, 12):
+            term = term * (-t) / k
+            gx, gy = gx + term[0], gy + term[1]
+            term = np.array([a * term[0] - w * term[1], w * term[0] + a * term[1]])
+        x = px + c_ * dx - s_ * dy + gx
+        y = py + s_ * dx + c_ * dy + gy
+        out.append(sample(coeffs, y + pad, x + pad))
+    return to_uint8(np.stack(out))
+
+
+def _features_of_patches(frames: np.ndarray, cfg: Config):
+    """Both channels' raw energies at the centre of each ``(nt, 2r+1, 2r+1)`` patch stack."""
     r = cfg.dog_size // 2 + cfg.ns // 2
-    frames = np.stack([translated_patches(coeffs, pad, py, px, vx, vy, r, cfg.nt)
-                       for py, px in points])
     inner = np.arange(cfg.ns) + cfg.dog_size // 2  # the DoG pixels the spatial filters use
     d = energy.dog(energy.to_float(frames), cfg, inner, inner)
     it = np.moveaxis(np.tensordot(cfg.temporal_taps[:, ::-1], d, axes=(1, 1)), 0, 1)
@@ -75,30 +96,67 @@ def patch_features(coeffs: np.ndarray, pad: int, points: np.ndarray, vx: float, 
     return np.array(fx), np.array(fy)
 
 
+def patch_features(coeffs: np.ndarray, pad: int, points: np.ndarray, vx: float, vy: float,
+                   cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """Features of both channels at ``points`` ((n, 2) as (y, x)) of a translation.
+
+    Returns ``(fx, fy)``, each ``(n, n_features)`` raw energies.
+    """
+    r = cfg.dog_size // 2 + cfg.ns // 2
+    frames = np.stack([translated_patches(coeffs, pad, py, px, vx, vy, r, cfg.nt)
+                       for py, px in points])
+    return _features_of_patches(frames, cfg)
+
+
+def _speed(rng, cfg: Config) -> tuple[float, float]:
+    if cfg.train_speeds == "square":
+        vx, vy = rng.uniform(-cfg.train_speed, cfg.train_speed, size=2)
+    else:
+        s, a = rng.uniform(0, cfg.train_speed), rng.uniform(0, 2 * np.pi)
+        vx, vy = s * np.cos(a), s * np.sin(a)
+    return float(vx), float(vy)
+
+
 def _chunk(cfg: Config, images: list[np.ndarray], seed_seq) -> tuple[np.ndarray, np.ndarray]:
     rng = np.random.default_rng(seed_seq)
     coeffs = {}
     margin = cfg.dog_size // 2 + cfg.ns // 2
-    pad = margin + int(np.ceil(cfg.train_speed * (cfg.nt // 2))) + 3
+    # Reach of the backward map: translation plus the affine terms over half a window.
+    reach = (cfg.train_speed + cfg.train_affine_rate * 1.5 * margin) * (cfg.nt // 2) * 1.5
+    pad = margin + int(np.ceil(reach)) + 3
     h, w = images[0].shape
     xs, ys = [], []
     for _ in range(_CHUNK):
         k = int(rng.integers(len(images)))
         if k not in coeffs:
             coeffs[k] = np.pad(_coeffs(images[k]), pad, mode="symmetric")
-        vx, vy = rng.uniform(-cfg.train_speed, cfg.train_speed, size=2)
         pts = np.stack([rng.integers(margin, h - margin, cfg.train_locations),
                         rng.integers(margin, w - margin, cfg.train_locations)], axis=1)
-        fx, fy = patch_features(coeffs[k], pad, pts, vx, vy, cfg)
-        for f, v in ((fx, vx), (fy, vy)):
-            keep = f.sum(axis=1) >= cfg.energy_threshold
-            xs.append(f[keep])
-            ys.append(np.full(keep.sum(), v))
+        if rng.uniform() >= cfg.train_affine:
+            vx, vy = _speed(rng, cfg)
+            fx, fy = patch_features(coeffs[k], pad, pts, vx, vy, cfg)
+            vxs, vys = np.full(len(pts), vx), np.full(len(pts), vy)
+        else:
+            r = margin
+            v0 = np.array([_speed(rng, cfg) for _ in pts])
+            ab = rng.uniform(-cfg.train_affine_rate, cfg.train_affine_rate, (len(pts), 2))
+            frames = np.stack([affine_patches(coeffs[k], pad, py, px, v, a, b, r, cfg.nt)
+                               for (py, px), v, (a, b) in zip(pts, v0, ab)])
+            fx, fy = _features_of_patches(frames, cfg)
+            vxs, vys = v0[:, 0], v0[:, 1]
+        for own, other, v in ((fx, fy, vxs), (fy, fx, vys)):
+            keep = own.sum(axis=1) >= cfg.energy_threshold
+            xs.append(np.stack([own[keep], other[keep]], axis=1))
+            ys.append(v[keep])
     return np.concatenate(xs), np.concatenate(ys)
 
 
 def training_set(cfg: Config, seed: int = 0, jobs: int = -1, progress: bool = True):
-    """``(X, y, names)``: ``cfg.train_samples`` raw-energy samples, speeds, image names."""
+    """``(X, y, names)``: ``cfg.train_samples`` samples, speeds, training image names.
+
+    ``X`` is ``(n, 2, n_features)`` raw energies: the channel whose speed ``y`` is, then
+    the orthogonal channel at the same pixel.
+    """
     from joblib import Parallel, delayed
     from tqdm import tqdm
 
@@ -127,11 +185,11 @@ def training_set(cfg: Config, seed: int = 0, jobs: int = -1, progress: bool = Tr
 
 def fit(X: np.ndarray, y: np.ndarray, cfg: Config, seed: int = 0, jobs: int = -1,
         meta: dict | None = None) -> Forest:
-    """Fit the paper's forest on raw energies ``X`` (transformed per ``cfg.feature``)."""
+    """Fit the paper's forest on raw energies ``X`` (``(n, 2, n_features)``)."""
     import sklearn
     from sklearn.ensemble import RandomForestRegressor
 
-    feats, _ = energy.channel_features(X.T, cfg)
+    feats, _ = energy.forest_inputs(X[:, 0].T, X[:, 1].T, cfg)
     model = RandomForestRegressor(
         n_estimators=cfg.n_trees, max_leaf_nodes=cfg.max_splits + 1,
         max_depth=cfg.max_depth, min_samples_leaf=cfg.min_samples_leaf,
@@ -146,7 +204,35 @@ def fit(X: np.ndarray, y: np.ndarray, cfg: Config, seed: int = 0, jobs: int = -1
     return forest, model
 
 
-def train_forest(cfg: Config, seed: int = 0, jobs: int = -1, progress: bool = True):
+def _set_key(cfg: Config, seed: int) -> str:
+    """Hash of everything the training set depends on (not the forest's own settings)."""
+    import hashlib
+    import json
+
+    skip = {"feature", "opponent", "cross_channel", "n_trees", "max_splits", "max_depth", "min_samples_leaf",
+            "max_features", "name"}
+    d = {k: v for k, v in cfg.describe().items() if k not in skip}
+    d["seed"] = seed
+    d["_v"] = 2
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def cached_training_set(cfg: Config, seed: int = 0, jobs: int = -1, progress: bool = True,
+                        cache_dir=None):
+    """:func:`training_set`, kept under ``build/cache`` for other forest settings."""
+    from pathlib import Path
+
+    cache = Path(cache_dir or "build/cache") / f"trainset-{_set_key(cfg, seed)}.npz"
+    if cache.exists():
+        with np.load(cache) as z:
+            return z["X"], z["y"], [str(n) for n in z["names"]]
     X, y, names = training_set(cfg, seed, jobs, progress)
+    cache.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(cache, X=X, y=y, names=np.array(names))
+    return X, y, names
+
+
+def train_forest(cfg: Config, seed: int = 0, jobs: int = -1, progress: bool = True):
+    X, y, names = cached_training_set(cfg, seed, jobs, progress)
     forest, _ = fit(X, y, cfg, seed, jobs, {"training_images": names})
     return forest

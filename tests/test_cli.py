@@ -1,0 +1,95 @@
+"""The ``tauflow`` command on users' data: outputs, and one-line errors on bad input."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from tauflow.model.config import DEFAULT
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "tauflow.model.cli", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+def _frames(folder, n, size=(48, 64), start=0):
+    folder.mkdir(parents=True, exist_ok=True)
+    from scipy import ndimage
+    rng = np.random.default_rng(0)
+    noise = ndimage.gaussian_filter(rng.normal(size=(size[0], size[1] + 2 * n)), 1.5)
+    base = np.clip(128 + 400 * noise, 0, 255).astype(np.uint8)
+    for k in range(n):
+        Image.fromarray(base[:, k: k + size[1]]).save(folder / f"f{start + k}.png")
+    return folder
+
+
+def _one_line_error(r):
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("tauflow: error:"), r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_missing_file(tmp_path):
+    r = run("flow", tmp_path / "nope.png", "--out", tmp_path / "o.npz")
+    _one_line_error(r)
+    assert "no such file" in r.stderr
+
+
+def test_empty_folder(tmp_path):
+    (tmp_path / "empty").mkdir()
+    _one_line_error(run("ttc", tmp_path / "empty", "--out", tmp_path / "o.npz"))
+
+
+def test_too_few_frames(tmp_path):
+    d = _frames(tmp_path / "few", DEFAULT.nt - 1)
+    r = run("flow", d, "--out", tmp_path / "o.npz")
+    _one_line_error(r)
+    assert f"at least {DEFAULT.nt}" in r.stderr
+    assert not (tmp_path / "o.npz").exists()
+
+
+def test_mixed_sizes(tmp_path):
+    d = _frames(tmp_path / "mixed", DEFAULT.nt)
+    Image.fromarray(np.zeros((10, 10), np.uint8)).save(d / "f99.png")
+    r = run("flow", d, "--out", tmp_path / "o.npz")
+    _one_line_error(r)
+    assert "differ in size" in r.stderr
+
+
+def test_unreadable_image(tmp_path):
+    d = _frames(tmp_path / "bad", DEFAULT.nt)
+    (d / "f3.png").write_bytes(b"garbage")
+    _one_line_error(run("ttc", d, "--out", tmp_path / "o.npz"))
+
+
+def test_unreadable_video(tmp_path):
+    (tmp_path / "v.mp4").write_bytes(b"\x00" * 100)
+    _one_line_error(run("ttc", tmp_path / "v.mp4", "--out", tmp_path / "o.npz"))
+
+
+def test_flow_and_ttc_outputs(tmp_path):
+    n = DEFAULT.nt + 1
+    d = _frames(tmp_path / "ok", n, size=(96, 104))
+    r = run("flow", d, "--out", tmp_path / "flow.npz", "--json")
+    assert r.returncode == 0, r.stderr
+    lines = [json.loads(x) for x in r.stdout.splitlines()]
+    assert [x["frame"] for x in lines] == [n - 2, n - 1]
+    with np.load(tmp_path / "flow.npz") as z:
+        assert z["vx"].shape == (2, 96, 104) and z["vx"].dtype == np.float32
+        assert z["valid"].dtype == bool and list(z["frame"]) == [n - 2, n - 1]
+        # The content moves 1 px/frame to the left; the interior is valid.
+        v = z["valid"][0]
+        assert v.any() and not v[: DEFAULT.margin].any()
+        assert abs(np.median(z["vx"][0][v]) + 1.0) < 0.3
+    r = run("ttc", d, "--out", tmp_path / "ttc.npz", "--fps", "25",
+            "--overlay", tmp_path / "ov")
+    assert r.returncode == 0, r.stderr
+    with np.load(tmp_path / "ttc.npz") as z:
+        assert z["ttc"].shape == (2, 96, 104)
+        assert np.isnan(z["ttc"][~z["valid"]]).all()
+    assert len(list((tmp_path / "ov").glob("*.png"))) == 2
