@@ -98,7 +98,7 @@ ABLATIONS = {
     "raw energies (paper)": {"feature": "raw"},
     "no opponent features": {"opponent": False},
     "square speed distribution (paper)": {"train_speeds": "square"},
-    "translation-only training (paper)": {"train_affine": 0.0},
+    "half the training motions affine": {"train_affine": 0.5},
     "sigma_S = NS/6": {"sigma_s": DEFAULT.ns / 6},
     "both channels to the trees": {"cross_channel": True},
 }

@@ -94,8 +94,9 @@ class Config:
     train_speeds: str = "polar"
     #: Fraction of training sequences whose motion is locally affine (translation plus
     #: expansion and rotation, each rate uniform in +-train_affine_rate per frame) rather
-    #: than a pure translation; the label is the flow at the sample pixel.
-    train_affine: float = 0.5
+    #: than a pure translation; the label is the flow at the sample pixel.  Off by
+    #: default: measured slightly worse (``tauflow ablate``).
+    train_affine: float = 0.0
     train_affine_rate: float = 0.05
     train_images: int = 30
     image_size: tuple[int, int] = (240, 320)  # (height, width) of the paper's frames

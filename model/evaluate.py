@@ -178,14 +178,17 @@ def _rms(est: dict, gt: np.ndarray, cfg: Config):
 def _ttc_one(model, cfg: Config, name: str, baselines: bool, frames_limit: int | None):
     seq = ttc_looming(eval_source(name), shape=cfg.image_size, fps=cfg.fps)
     frames = seq.frames if frames_limit is None else seq.frames[:frames_limit]
-    est, masks, valid_frac = {}, {}, {}
+    est, est_md, masks, valid_frac = {}, {}, {}, {}
     for r in model.run(frames):
         est[r.frame] = ttc_mod.global_ttc(r.ttc, cfg)
+        est_md[r.frame] = ttc_mod.mean_div_ttc(r.div_s, r.div_valid, cfg)
         masks[r.frame] = r.flow_valid
         valid_frac[r.frame] = float(np.isfinite(ttc_mod.heat_value(r.ttc, cfg)).mean())
     res = {"model": dict(zip(("rms", "n", "n_range"), _rms(est, seq.ttc, cfg))),
+           "model (mean div)": dict(zip(("rms", "n", "n_range"), _rms(est_md, seq.ttc, cfg))),
            "frames": sorted(est), "gt": [float(seq.ttc[k]) for k in sorted(est)],
-           "est": {"model": [est[k] for k in sorted(est)]},
+           "est": {"model": [est[k] for k in sorted(est)],
+                   "model (mean div)": [est_md[k] for k in sorted(est)]},
            "valid_fraction": [valid_frac[k] for k in sorted(est)]}
     if baselines:
         for m in ("farneback", "dis"):
@@ -208,7 +211,7 @@ def evaluate_ttc(model, cfg: Config, images=TTC_IMAGES, baselines: bool = True,
                             disable=not progress):
             seqs[name] = r
     pooled = {}
-    for m in ["model"] + (["farneback", "dis"] if baselines else []):
+    for m in ["model", "model (mean div)"] + (["farneback", "dis"] if baselines else []):
         sq, n = 0.0, 0
         for r in seqs.values():
             if r[m]["n"]:
@@ -245,9 +248,7 @@ def evaluate_real(model, cfg: Config, fps: float = 30.0) -> dict:
     for r in model.run(frames):
         ks.append(r.frame)
         est.append(ttc_mod.global_ttc(ttc_mod.ttc_seconds(r.div_s, r.div_valid, c), c))
-        d = r.div_s[r.div_valid]
-        est_div.append(float((2.0 / d.mean() - c.latency) / fps) if d.size and d.mean() > 0
-                       else float("nan"))
+        est_div.append(ttc_mod.mean_div_ttc(r.div_s, r.div_valid, c))
     ks = np.array(ks)
     out = {"frames": ks.tolist(), "est": est, "est_mean_div": est_div, "fps": fps,
            "expected_slope": -1.0 / fps}

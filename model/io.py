@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from .data import DataError
+from .data import DataError, load_gray
 
 __all__ = ["read_frames", "write_overlay", "heat_rgb", "IMAGE_SUFFIXES", "VIDEO_SUFFIXES"]
 
@@ -30,19 +30,22 @@ def _gray_u8(a: np.ndarray) -> np.ndarray:
 
 
 def _read_image(p: Path) -> np.ndarray:
-    try:
-        with Image.open(p) as im:
-            return np.asarray(im.convert("L"), dtype=np.uint8)
-    except (OSError, ValueError) as e:
-        raise DataError(f"cannot read image {p}: {e}") from None
+    return load_gray(p).astype(np.uint8)
 
 
 def _read_video(p: Path) -> list[np.ndarray]:
-    import imageio.v3 as iio
+    import imageio_ffmpeg
+
+    gen = imageio_ffmpeg.read_frames(str(p), pix_fmt="gray", bpp=1)
     try:
-        return [_gray_u8(f) for f in iio.imiter(p, plugin="FFMPEG")]
-    except Exception as e:  # imageio raises many types for a broken container
-        raise DataError(f"cannot read video {p}: {type(e).__name__}: {e}") from None
+        meta = next(gen)
+        w, h = meta["size"]
+        return [np.frombuffer(b, np.uint8).reshape(h, w).copy() for b in gen]
+    except (OSError, RuntimeError, StopIteration, KeyError) as e:
+        first = (str(e).strip().splitlines() or [""])[0]
+        raise DataError(f"cannot read video {p}: {type(e).__name__}: {first}") from None
+    finally:
+        gen.close()
 
 
 def read_frames(inputs: list[str], min_frames: int = 1) -> np.ndarray:
@@ -97,12 +100,18 @@ def write_overlay(path: str, frames: list[np.ndarray], fps: float) -> None:
     """Write RGB frames as a video (by suffix) or as numbered PNGs in a folder."""
     p = Path(path)
     if p.suffix.lower() in VIDEO_SUFFIXES:
-        import imageio.v3 as iio
+        import imageio_ffmpeg
         p.parent.mkdir(parents=True, exist_ok=True)
         h, w = frames[0].shape[:2]
-        # Most encoders need even sizes.
-        frames = [f[: h - h % 2, : w - w % 2] for f in frames]
-        iio.imwrite(p, np.stack(frames), plugin="FFMPEG", fps=fps, codec="libx264")
+        h, w = h - h % 2, w - w % 2  # most encoders need even sizes
+        gen = imageio_ffmpeg.write_frames(str(p), (w, h), fps=fps, codec="libx264",
+                                          macro_block_size=1, quality=8)
+        try:
+            gen.send(None)
+            for f in frames:
+                gen.send(np.ascontiguousarray(f[:h, :w]))
+        finally:
+            gen.close()
     else:
         p.mkdir(parents=True, exist_ok=True)
         for i, f in enumerate(frames):

@@ -73,8 +73,10 @@ def flow_plots(res: dict, out: Path) -> None:
 
 def ttc_table(res: dict) -> str:
     methods = list(res["pooled_rms"])
-    lines = ["Figure 4: RMS of global TTC vs ground truth (s)",
-             f"{'sequence':<12}" + "".join(f"{m:>12}" for m in methods) + f"{'frames':>8}"]
+    lines = ["Figure 4: RMS of global TTC vs ground truth (s); 'model' is the paper's mean of "
+             "clamped per-pixel TTC, 'mean div' the TTC of the mean divergence",
+             f"{'sequence':<12}" + "".join(f"{m.replace('model (mean div)', 'mean div'):>12}"
+                                           for m in methods) + f"{'frames':>8}"]
     for name, r in res["sequences"].items():
         lines.append(f"{name:<12}" + "".join(f"{r[m]['rms']:>12.3f}" for m in methods)
                      + f"{r['model']['n']:>5}/{r['model']['n_range']}")

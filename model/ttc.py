@@ -6,7 +6,8 @@ import numpy as np
 
 from .config import Config
 
-__all__ = ["divergence", "box_sum", "smooth", "ttc_seconds", "heat_value", "global_ttc"]
+__all__ = ["divergence", "box_sum", "smooth", "ttc_seconds", "heat_value", "global_ttc",
+           "mean_div_ttc"]
 
 
 def divergence(vx, vy, valid_x, valid_y):
@@ -71,3 +72,16 @@ def global_ttc(ttc: np.ndarray, cfg: Config) -> float:
     v = heat_value(ttc, cfg)
     v = v[np.isfinite(v)]
     return float(v.mean()) if v.size else float("nan")
+
+
+def mean_div_ttc(div_s: np.ndarray, valid: np.ndarray, cfg: Config) -> float:
+    """A frame's TTC from its mean valid smoothed divergence, unclamped (s).
+
+    A second global estimator beside :func:`global_ttc`: free of the bias that averaging
+    ``1 / div`` over noisy pixels, and clamping, give.  NaN when nothing is valid or
+    the mean divergence is not positive.
+    """
+    d = div_s[valid]
+    if not d.size or d.mean() <= 0:
+        return float("nan")
+    return float((2.0 / d.mean() - cfg.latency) / cfg.fps)

@@ -93,3 +93,15 @@ def test_flow_and_ttc_outputs(tmp_path):
         assert z["ttc"].shape == (2, 96, 104)
         assert np.isnan(z["ttc"][~z["valid"]]).all()
     assert len(list((tmp_path / "ov").glob("*.png"))) == 2
+
+
+# imageio-ffmpeg leaves its ffmpeg subprocess's pipe objects to the garbage collector,
+# which reports them as unclosed files; they are closed, and the leak is not ours.
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_video_roundtrip(tmp_path):
+    from tauflow.model import io as tio
+    rgb = [np.full((32, 48, 3), 10 * k, np.uint8) for k in range(DEFAULT.nt)]
+    tio.write_overlay(str(tmp_path / "v.mp4"), rgb, 30.0)
+    frames = tio.read_frames([str(tmp_path / "v.mp4")], min_frames=DEFAULT.nt)
+    assert frames.shape == (DEFAULT.nt, 32, 48) and frames.dtype == np.uint8
+    assert abs(int(frames[5].mean()) - 50) <= 3

@@ -180,3 +180,24 @@ def test_ttc_of_known_looming():
 def test_config_roundtrip_through_dict():
     cfg = DEFAULT.replace(sigma_s=6.5, feature="normalized")
     assert Config.from_dict(cfg.describe()) == cfg
+
+
+def test_mean_divergence_ttc():
+    cfg = DEFAULT
+    div = np.array([0.01, 0.03, 5.0])
+    ok = np.array([True, True, False])
+    expect = (2.0 / 0.02 - cfg.latency) / cfg.fps
+    assert ttc.mean_div_ttc(div, ok, cfg) == pytest.approx(expect)
+    assert math.isnan(ttc.mean_div_ttc(div, ~ok & False, cfg))
+    assert math.isnan(ttc.mean_div_ttc(-div, ok, cfg))
+
+
+def test_heat_map_overlay_leaves_invalid_uncoloured():
+    from tauflow.model.io import heat_rgb
+    frame = np.full((2, 3), 100, np.uint8)
+    t = np.array([[0.2, 5.0, np.nan], [np.inf, 2.0, np.nan]])
+    rgb = heat_rgb(frame, t, 0.5, 5.0)
+    assert (rgb[:, 2] == 100).all()                      # invalid: the gray frame
+    assert rgb[0, 0, 0] > rgb[0, 0, 2]                   # short: red
+    assert rgb[0, 1, 2] > rgb[0, 1, 0]                   # long: blue
+    assert (rgb[1, 0] == rgb[0, 1]).all()                # receding shows as the 5 s colour
