@@ -127,7 +127,7 @@ def cmd_ablate(args) -> int:
                       for m, r in res["models"].items()}
         print(f"{name:<36} forest {rows[name]['forest']['global']:.3f}  "
               f"voting {rows[name]['voting']['global']:.3f}", flush=True)
-    _write_json(Path(args.out) / "ablation.json", rows)
+        _write_json(Path(args.out) / "ablation.json", rows)  # after each: long runs
     return 0
 
 
