@@ -20,15 +20,6 @@ def _natural_key(p: Path):
     return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)]
 
 
-def _gray_u8(a: np.ndarray) -> np.ndarray:
-    a = np.asarray(a)
-    if a.ndim == 3:
-        a = a[..., :3].astype(np.float64) @ np.array([0.299, 0.587, 0.114])
-    if a.dtype != np.uint8:
-        a = np.clip(np.rint(a), 0, 255)
-    return a.astype(np.uint8)
-
-
 def _read_image(p: Path) -> np.ndarray:
     return load_gray(p).astype(np.uint8)
 

@@ -167,7 +167,6 @@ def training_set(cfg: Config, seed: int = 0, jobs: int = -1, progress: bool = Tr
     total = 0
     bar = tqdm(total=cfg.train_samples, desc="training samples", unit="smp",
                disable=not progress)
-    batch = 0
     with Parallel(n_jobs=jobs, return_as="generator") as par:
         while total < cfg.train_samples:
             seeds = root.spawn(8)  # eight chunks per round, in order
@@ -176,7 +175,6 @@ def training_set(cfg: Config, seed: int = 0, jobs: int = -1, progress: bool = Tr
                 y.append(yb)
                 total += len(yb)
                 bar.update(min(len(yb), max(cfg.train_samples - bar.n, 0)))
-            batch += 1
     bar.close()
     X = np.concatenate(X)[: cfg.train_samples]
     y = np.concatenate(y)[: cfg.train_samples]
