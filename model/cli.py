@@ -31,8 +31,6 @@ def _model(args, cfg: Config, method: str = "forest"):
     if method == "voting":
         return FloatModel(cfg, None, "voting")
     forest = Forest.load(args.forest) if getattr(args, "forest", None) else load_default(cfg)
-    if getattr(args, "model", "float") == "fixed":
-        raise UsageError("the fixed-point model is not built yet (issue: fixed-point model)")
     return FloatModel(forest.config, forest)
 
 
@@ -208,7 +206,6 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--preset", choices=tuple(PRESETS),
                         help="configuration and its shipped forest (default: default; "
                              "paper: raw energies, square speed distribution)")
-        sp.add_argument("--model", choices=("float", "fixed"), default="float")
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
         if jobs:
             sp.add_argument("--jobs", type=int, default=2, help="worker processes")

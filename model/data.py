@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from .config import DEFAULT
+
 __all__ = [
     "EVAL_IMAGES", "TTC_IMAGES", "data_dir", "load_gray", "eval_image", "eval_source",
     "nasa_frames", "training_images", "validation_images",
@@ -53,7 +55,7 @@ def eval_source(name: str) -> np.ndarray:
     return load_gray(data_dir() / "middlebury-eval" / name / "frame10.png")
 
 
-def eval_image(name: str, size=(240, 320)) -> np.ndarray:
+def eval_image(name: str, size=DEFAULT.image_size) -> np.ndarray:
     """Gray Middlebury image at the paper's 320x240 (Section 3.1)."""
     return load_gray(data_dir() / "middlebury-eval" / name / "frame10.png", size)
 
@@ -95,7 +97,8 @@ def _photographs() -> list[tuple[str, np.ndarray]]:
     return out
 
 
-def training_images(count: int = 30, size=(240, 320)) -> list[tuple[str, np.ndarray]]:
+def training_images(count: int = DEFAULT.train_images,
+                    size=DEFAULT.image_size) -> list[tuple[str, np.ndarray]]:
     """``count`` gray ``size`` training images: crops of packaged photographs.
 
     Each photograph gives a whole-image resize, then crops of its quadrants at 3/4 of
@@ -104,13 +107,12 @@ def training_images(count: int = 30, size=(240, 320)) -> list[tuple[str, np.ndar
     return _views(count, size)
 
 
-def validation_images(count: int = 12, size=(240, 320)) -> list[tuple[str, np.ndarray]]:
+def validation_images(count: int = 12, size=DEFAULT.image_size) -> list[tuple[str, np.ndarray]]:
     """``count`` views that follow the training views in :func:`training_images`' order.
 
     For choosing between designs without looking at the evaluation images (they overlap
     the training photographs in content, so they judge designs, not final accuracy).
     """
-    from .config import DEFAULT
     return _views(DEFAULT.train_images + count, size)[DEFAULT.train_images:]
 
 

@@ -40,6 +40,9 @@ PAPER = {
     "ttc_rms_real": 0.365,
 }
 
+#: TTC of the first frame of the Section 3.2 looming sequences (s).
+TTC0 = 4.5
+
 PATTERNS = ("horizontal", "translation2d", "rotation", "looming")
 
 #: Speed levels of the 2-D patterns (the paper gives three each without values): the
@@ -176,7 +179,7 @@ def _rms(est: dict, gt: np.ndarray, cfg: Config):
 
 
 def _ttc_one(model, cfg: Config, name: str, baselines: bool, frames_limit: int | None):
-    seq = ttc_looming(eval_source(name), shape=cfg.image_size, fps=cfg.fps)
+    seq = ttc_looming(eval_source(name), shape=cfg.image_size, ttc0=TTC0, fps=cfg.fps)
     frames = seq.frames if frames_limit is None else seq.frames[:frames_limit]
     est, est_md, masks, valid_frac = {}, {}, {}, {}
     for r in model.run(frames):
@@ -219,7 +222,7 @@ def evaluate_ttc(model, cfg: Config, images=TTC_IMAGES, baselines: bool = True,
                 n += r[m]["n"]
         pooled[m] = math.sqrt(sq / n) if n else float("nan")
     return {"sequences": seqs, "pooled_rms": pooled,
-            "protocol": {"ttc0": 4.5, "fps": cfg.fps, "range": [cfg.ttc_min, cfg.ttc_max]}}
+            "protocol": {"ttc0": TTC0, "fps": cfg.fps, "range": [cfg.ttc_min, cfg.ttc_max]}}
 
 
 def _trend(ks: np.ndarray, est: np.ndarray, fps: float) -> dict:

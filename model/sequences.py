@@ -95,17 +95,17 @@ def looming(img: np.ndarray, rate: float, n: int) -> Sequence:
 def ttc_looming(
     src: np.ndarray,
     *,
-    shape=(240, 320),
-    inner=(120, 160),
-    ttc0: float = 4.5,
-    fps: float = 30.0,
+    shape: tuple[int, int],
+    ttc0: float,
+    fps: float,
+    inner: tuple[int, int] | None = None,
     n: int | None = None,
     background: float = 128.0,
 ) -> Sequence:
     """The TTC sequences of Section 3.2.
 
-    The first frame is ``src`` rescaled to ``inner`` (h, w) on a constant gray
-    ``shape`` background; the camera approaches at constant speed so that frame ``k``
+    The first frame is ``src`` rescaled to ``inner`` (h, w; default half of ``shape``)
+    on a constant gray ``shape`` background; the camera approaches at constant speed so that frame ``k``
     has TTC ``ttc0 - k / fps`` and magnification ``ttc0 / TTC_k`` (``n`` frames, by
     default until TTC reaches one frame).  Each frame is rendered from the full-resolution
     source, low-pass filtered to the sampling rate it is seen at.
@@ -114,7 +114,7 @@ def ttc_looming(
     if n is None:
         n = int(round(ttc0 * fps))
     h, w = shape
-    ih, iw = inner
+    ih, iw = (h // 2, w // 2) if inner is None else inner
     y, x, cy, cx = _grid(shape)
     sy, sx = src.shape[0] / ih, src.shape[1] / iw  # source pixels per inner pixel
     ttc = ttc0 - np.arange(n) / fps
@@ -135,5 +135,5 @@ def ttc_looming(
         a = 1.0 / (ttc[k] * fps)  # divergence / 2, per frame
         flows[k] = np.stack([a * (x - cx), a * (y - cy)])
     seq = Sequence(to_uint8(frames), flows, "ttc_looming",
-                   {"ttc0": ttc0, "fps": fps, "inner": list(inner)}, ttc=ttc)
+                   {"ttc0": ttc0, "fps": fps, "inner": [ih, iw]}, ttc=ttc)
     return seq
