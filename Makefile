@@ -7,7 +7,8 @@ JOBS    ?= 2
 
 export PYTHONHASHSEED := 0
 
-.PHONY: all venv test regress eval eval-flow eval-ttc bench train ablate clean
+.PHONY: all venv test regress eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
+        ablate sweep clean
 
 all: eval
 
@@ -25,7 +26,7 @@ test: $(STAMP)
 regress: $(STAMP)
 	$(PY) -m pytest -n $(JOBS) tests
 
-eval: eval-flow eval-ttc
+eval: eval-flow eval-ttc eval-ttc-fixed
 
 eval-flow: $(STAMP)
 	$(VENV)/bin/tauflow eval flow --out build/eval
@@ -33,11 +34,22 @@ eval-flow: $(STAMP)
 eval-ttc: $(STAMP)
 	$(VENV)/bin/tauflow eval ttc --out build/eval
 
+eval-ttc-fixed: $(STAMP)
+	$(VENV)/bin/tauflow eval ttc --model fixed --no-baselines --out build/eval/fixed
+
 bench: $(STAMP)
 	$(VENV)/bin/tauflow bench
+	$(VENV)/bin/tauflow bench --model fixed
 
 train: $(STAMP)
 	$(VENV)/bin/tauflow train
+	$(VENV)/bin/tauflow calibrate
+
+calibrate: $(STAMP)
+	$(VENV)/bin/tauflow calibrate
+
+sweep: $(STAMP)
+	$(VENV)/bin/tauflow fixed sweep --out build/fixed
 
 clean:
 	rm -rf build

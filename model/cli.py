@@ -25,13 +25,17 @@ def _config(args) -> Config:
     return PRESETS[getattr(args, "preset", None) or "default"]
 
 
-def _model(args, cfg: Config, method: str = "forest"):
+def _model(args, cfg: Config, method: str = "forest", kind: str | None = None):
+    """The model the arguments ask for; ``kind`` ("float" / "fixed") overrides ``--model``."""
+    from .fixed import FixedModel
     from .pipeline import FloatModel
 
     if method == "voting":
         return FloatModel(cfg, None, "voting")
     forest = Forest.load(args.forest) if getattr(args, "forest", None) else load_default(cfg)
-    return FloatModel(forest.config, forest)
+    kind = kind or getattr(args, "model", "float")
+    cls = FixedModel if kind == "fixed" else FloatModel
+    return cls(forest.config, forest)
 
 
 def _write_json(path: Path, obj) -> None:
@@ -56,6 +60,29 @@ def cmd_train(args) -> int:
     return 0
 
 
+# --- calibrate -------------------------------------------------------------------------
+def cmd_calibrate(args) -> int:
+    from .calibrate import calibrate
+    from .data import validation_images
+    from .pipeline import FloatModel
+
+    cfg = _config(args)
+    path = Path(args.forest) if args.forest else default_forest_path(cfg)
+    forest = Forest.load(path)
+    images = validation_images(args.images)
+    res = calibrate(FloatModel(forest.config, forest), forest.config, images,
+                    every=args.every, jobs=args.jobs, progress=not args.quiet)
+    forest.meta["ttc_calibration"] = res
+    forest.save(path)
+    for m in ("model", "farneback", "dis"):
+        r = res[m]
+        print(f"{m:<10} a = {r['a']:.4f}, c = {r['c']:.4f}: global TTC RMS on the "
+              f"{len(images)} validation sequences {r['rms_before']:.3f} s -> "
+              f"{r['rms_after']:.3f} s ({r['frames']} frames)")
+    print(f"stored in {path}")
+    return 0
+
+
 # --- eval ------------------------------------------------------------------------------
 def cmd_eval(args) -> int:
     from . import evaluate, plots
@@ -63,9 +90,12 @@ def cmd_eval(args) -> int:
     cfg = _config(args)
     out = Path(args.out)
     if args.what == "flow":
-        models = {"forest": _model(args, cfg)}
+        models = {"forest": _model(args, cfg, kind="float"),
+                  "forest (fixed)": _model(args, cfg, kind="fixed")}
         if cfg is DEFAULT and not args.forest:
             models["forest (paper preset)"] = _model(args, PRESETS["paper"])
+        models["forest (paper preset)"] = models.pop("forest (paper preset)", None)
+        models = {k: v for k, v in models.items() if v is not None}
         models["voting"] = _model(args, cfg, "voting")
         cfg = models["forest"].cfg
         images = evaluate.EVAL_IMAGES[: args.images] if args.images else evaluate.EVAL_IMAGES
@@ -78,9 +108,11 @@ def cmd_eval(args) -> int:
     else:
         model = _model(args, cfg)
         cfg = model.cfg
+        print(f"ttc eval: {args.model} model", file=sys.stderr)
         res = evaluate.evaluate_ttc(model, cfg, baselines=not args.no_baselines,
                                     jobs=args.jobs, frames_limit=args.frames,
                                     progress=not args.quiet)
+        res["model_kind"] = args.model
         res["real"] = evaluate.evaluate_real(model, cfg)
         res["paper"] = {k: evaluate.PAPER[k] for k in ("ttc_rms_synthetic", "ttc_rms_real")}
         _write_json(out / "ttc.json", res)
@@ -142,7 +174,7 @@ def cmd_bench(args) -> int:
     t0 = time.perf_counter()
     n = sum(1 for _ in it)
     dt = time.perf_counter() - t0
-    print(f"float model: {n / dt:.3f} frames/s at {frames.shape[2]}x{frames.shape[1]} "
+    print(f"{args.model} model: {n / dt:.3f} frames/s at {frames.shape[2]}x{frames.shape[1]} "
           f"(steady state, {n} frames, {dt:.1f} s)")
     return 0
 
@@ -197,6 +229,48 @@ def _run_user(args, kind: str) -> int:
     return 0
 
 
+# --- fixed-point model: bounds, operation counts, node memory image, width sweep ---------
+def cmd_fixed(args) -> int:
+    from . import fixed
+
+    cfg = _config(args)
+    if args.what == "bounds":
+        print(f"{'accumulator':<36} {'min':>16} {'max':>16} {'bits':>4}  output    saturates")
+        for r in fixed.bounds(cfg):
+            print(f"{r['stage']:<36} {r['lo']:>16} {r['hi']:>16} {r['bits']:>4}  "
+                  f"{r['out']:<9} {'yes' if r['saturates'] else ''}")
+        print(f"(all accumulators < 2**47: "
+              f"{all(max(-r['lo'], r['hi']) < 2**47 for r in fixed.bounds(cfg))})")
+    elif args.what == "ops":
+        oc = fixed.op_counts(cfg)
+        for form in ("direct", "used"):
+            print(f"{form} form{'':<36} mult/pixel  add/pixel")
+            for k, (m, a) in oc[form].items():
+                print(f"  {k:<44} {m:>9} {a:>10}")
+            m, a = oc[f"{form}_total"]
+            print(f"  {'total':<44} {m:>9} {a:>10}")
+        m = oc["used_total"][0]
+        print(f"saving: {oc['direct_total'][0] / m:.2f}x fewer multiplications")
+        print(f"tree compares per pixel (both channels, worst case): {oc['tree_compares']}")
+        for cpp, what in ((65, "320x240 at 30 fps, 150 MHz"), (10.8, "640x480 at 60 fps, 200 MHz")):
+            print(f"multipliers at {cpp} cycles/pixel ({what}): {int(-(-m // cpp))}")
+    elif args.what == "image":
+        from .nodemem import QuantForest, write_image
+
+        forest = Forest.load(args.forest) if args.forest else load_default(cfg)
+        folder = write_image(QuantForest.from_forest(forest, forest.config), args.out)
+        print(f"node memory image -> {folder}")
+    else:
+        from .widths import VARIANTS, run_sweep
+
+        bad = [n for n in args.only or () if n not in VARIANTS]
+        if bad:
+            raise UsageError(f"unknown sweep variant {bad[0]!r}; known: {', '.join(VARIANTS)}")
+        run_sweep(cfg, Path(args.out), jobs=args.jobs, every=args.every,
+                  only=args.only, progress=not args.quiet)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tauflow", description=__doc__)
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -207,6 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="configuration and its shipped forest (default: default; "
                              "paper: raw energies, square speed distribution)")
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
+        sp.add_argument("--model", choices=("float", "fixed"), default="float",
+                        help="float reference or the bit-accurate fixed-point model")
         if jobs:
             sp.add_argument("--jobs", type=int, default=2, help="worker processes")
 
@@ -218,6 +294,13 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--jobs", type=int, default=-1)
     sp.add_argument("--quiet", action="store_true")
     sp.set_defaults(func=cmd_train)
+
+    sp = sub.add_parser("calibrate", help="fit the TTC table to the forest's divergence bias "
+                                          "on validation looming sequences")
+    sp.add_argument("--images", type=int, default=6, help="validation views")
+    sp.add_argument("--every", type=int, default=3, help="every n-th output frame")
+    common(sp)
+    sp.set_defaults(func=cmd_calibrate)
 
     sp = sub.add_parser("eval", help="the paper's evaluations")
     sp.add_argument("what", choices=("flow", "ttc"))
@@ -235,6 +318,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--jobs", type=int, default=2)
     sp.add_argument("--quiet", action="store_true")
     sp.set_defaults(func=cmd_ablate)
+
+    sp = sub.add_parser("fixed", help="fixed-point model: bounds, ops, node memory image, "
+                                      "width sweep")
+    sp.add_argument("what", choices=("bounds", "ops", "image", "sweep"))
+    sp.add_argument("--out", default="build/fixed", help="image folder or sweep output")
+    sp.add_argument("--every", type=int, default=4, help="sweep: every n-th TTC frame")
+    sp.add_argument("--only", nargs="+", help="sweep: variants to run")
+    common(sp)
+    sp.set_defaults(func=cmd_fixed)
 
     sp = sub.add_parser("bench", help="frames per second of the model at 320x240")
     sp.add_argument("--frames", type=int, default=5)
@@ -264,6 +356,9 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("tauflow: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into `head` and the like
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

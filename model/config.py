@@ -31,7 +31,7 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["Config", "DEFAULT", "PAPER", "PRESETS", "small_config"]
+__all__ = ["Config", "Fmt", "Formats", "DEFAULT", "PAPER", "PRESETS", "small_config"]
 
 #: Frequency at which a Gaussian's frequency response falls to one half, times sigma.
 _HALF_POWER = math.sqrt(math.log(2.0) / (2.0 * math.pi**2))
@@ -53,6 +53,99 @@ def gabor_taps(n: int, f: float, sigma: float | None = None) -> np.ndarray:
         sigma = math.inf if f == 0 else 1.0 / abs(f)
     k = np.arange(n) - n // 2
     return gauss_taps(n, sigma) * np.exp(2j * math.pi * f * k)
+
+
+@dataclass(frozen=True)
+class Fmt:
+    """A two's-complement (or unsigned) fixed-point format: ``width`` bits, ``frac`` of
+    them fractional.  The value of code ``c`` is ``c * 2**-frac``."""
+
+    width: int
+    frac: int
+    signed: bool = True
+
+    def __post_init__(self):
+        if self.width < 1 or (self.signed and self.width < 2):
+            raise ValueError(f"format too narrow: {self}")
+
+    @property
+    def min(self) -> int:
+        return -(1 << (self.width - 1)) if self.signed else 0
+
+    @property
+    def max(self) -> int:
+        return (1 << (self.width - 1)) - 1 if self.signed else (1 << self.width) - 1
+
+    @property
+    def lsb(self) -> float:
+        return 2.0**-self.frac
+
+    def __str__(self) -> str:
+        ints = self.width - self.frac - (1 if self.signed else 0)
+        return f"{'s' if self.signed else 'u'}Q{ints}.{self.frac}"
+
+
+@dataclass(frozen=True)
+class Formats:
+    """Every fixed-point format of the bit-accurate model and of the RTL.
+
+    Values are in pixel units (an 8-bit pixel is 0..255), energies in pixel^2, flow in
+    pixels/frame, divergence in 1/frame.  Each stage rounds half up
+    (``(acc + 2**(s-1)) >> s``) into its output format and saturates to it; the
+    accumulators in between are exact (their widths follow from these and are checked
+    by the interval analysis in ``tauflow.model.fixed``).  Formats whose width follows
+    from others (energy, sums) are derived there, not written here.
+    """
+
+    pixel: Fmt = Fmt(8, 0, False)
+    #: Taps of the two DoG Gaussians (18 bits: a DSP48E1 B port).
+    dog_coef: Fmt = Fmt(18, 16)
+    #: Vertical Gaussian of the DoG, before the horizontal one (unsigned: a mean of pixels).
+    dog_mid: Fmt = Fmt(16, 8, False)
+    #: DoG output = the frame-history word.
+    dog: Fmt = Fmt(12, 4)
+    temporal_coef: Fmt = Fmt(18, 17)
+    #: Real and imaginary parts of each temporal Gabor output.
+    temporal: Fmt = Fmt(16, 8)
+    spatial_coef: Fmt = Fmt(18, 17)
+    #: Gauss(y) (horizontal channel) or Gauss(x) (vertical channel) of the temporal outputs.
+    spatial_mid: Fmt = Fmt(18, 10)
+    #: Real and imaginary parts of each complex spatial Gabor output.
+    spatial: Fmt = Fmt(18, 10)
+    #: Fractional bits of log2 in the normalised and opponent features, and the
+    #: mantissa bits the leading-one detector's table looks up.
+    log_frac: int = 12
+    log_mantissa: int = 10
+    #: Right shift from an energy to the raw-feature word (``feature == "raw"``).
+    raw_shift: int = 13
+    #: The forest's feature word, also the node threshold (the paper's 24 bits).
+    feature: Fmt = Fmt(24, 12)
+    #: Leaf value and flow, pixels/frame (the paper's 12-bit leaf).
+    leaf: Fmt = Fmt(12, 7)
+    flow: Fmt = Fmt(12, 7)
+    #: Node memory fields: feature index and child address widths (the paper's 8 and 12).
+    node_feature_bits: int = 8
+    node_addr_bits: int = 12
+    #: Largest relative error allowed of the shift-add constant that divides the sum
+    #: of the tree outputs by the number of trees (more terms until met).
+    avg_max_error: float = 2.0**-9
+    #: Reciprocal table of the smoothing window's valid count: fractional bits.
+    recip_frac: int = 28
+    #: Smoothed divergence, 1/frame: what the TTC table compares.
+    div: Fmt = Fmt(24, 18)
+    ttc_code_bits: int = 6
+
+    def replace(self, **changes) -> "Formats":
+        return dataclasses.replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Formats":
+        kw = {}
+        for f in dataclasses.fields(cls):
+            if f.name in d:
+                v = d[f.name]
+                kw[f.name] = Fmt(**v) if isinstance(v, dict) else v
+        return cls(**kw)
 
 
 @dataclass(frozen=True)
@@ -112,7 +205,14 @@ class Config:
     ttc_min: float = 0.5
     ttc_max: float = 5.0
     ttc_step: float = 0.1
+    #: Map the divergence through the forest's fitted calibration before Eq. (5)
+    #: (``tauflow calibrate``; see :mod:`tauflow.model.calibrate`).  False: the paper's
+    #: table exactly.
+    ttc_calibrated: bool = True
     border: bool = True
+    #: Fixed-point formats (the bit-accurate model and the RTL; no effect on the float
+    #: model, hence not part of equality).
+    fx: Formats = field(default_factory=Formats, compare=False)
     name: str = field(default="default", compare=False)
 
     def __post_init__(self):
@@ -236,6 +336,8 @@ class Config:
         d = {}
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
+            if dataclasses.is_dataclass(v):
+                v = dataclasses.asdict(v)
             d[f.name] = list(v) if isinstance(v, tuple) else v
         return d
 
@@ -243,6 +345,8 @@ class Config:
     def from_dict(cls, d: dict) -> "Config":
         names = {f.name for f in dataclasses.fields(cls)}
         kw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in d.items() if k in names}
+        if "fx" in kw:
+            kw["fx"] = Formats.from_dict(kw["fx"])
         return cls(**kw)
 
 

@@ -146,17 +146,15 @@ def evaluate_flow(models: dict, cfg: Config, images=EVAL_IMAGES, patterns=PATTER
 
 
 # --- TTC -----------------------------------------------------------------------------
-def opencv_flow_ttc(frames: np.ndarray, cfg: Config, method: str, masks: dict):
-    """Per-frame global TTC from OpenCV two-frame flow (Farneback or DIS).
+def opencv_flow_div(frames: np.ndarray, cfg: Config, method: str, masks: dict) -> dict:
+    """Per frame ``(div_s, valid)`` from OpenCV two-frame flow (Farneback or DIS).
 
-    The divergence, smoothing and TTC stages are the model's; flow validity is the
-    model's own flow validity at the same output frame (``masks``: frame -> bool map), so
-    both methods average over the same pixels.  Two-frame flow describes the instant
-    half a frame before the newest frame: latency 0.5 frame.
+    The divergence and smoothing stages are the model's; flow validity is the model's
+    own flow validity at the same output frame (``masks``: frame -> bool map), so both
+    methods average over the same pixels.
     """
     import cv2
 
-    c = cfg.replace(latency_frames=0.5)
     dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM) if method == "dis" else None
     out = {}
     for k, mask in masks.items():
@@ -167,9 +165,16 @@ def opencv_flow_ttc(frames: np.ndarray, cfg: Config, method: str, masks: dict):
             f = dis.calc(a, b, None)
         div, ok = ttc_mod.divergence(f[..., 0].astype(np.float64), f[..., 1].astype(np.float64),
                                      mask, mask)
-        div_s, valid = ttc_mod.smooth(div, ok, c)
-        out[k] = ttc_mod.global_ttc(ttc_mod.ttc_seconds(div_s, valid, c), c)
+        out[k] = ttc_mod.smooth(div, ok, cfg)
     return out
+
+
+def opencv_flow_ttc(frames: np.ndarray, cfg: Config, method: str, masks: dict, cal=None):
+    """Per-frame global TTC from OpenCV flow (:func:`opencv_flow_div`).  Two-frame flow
+    describes the instant half a frame before the newest frame: latency 0.5 frame."""
+    c = cfg.replace(latency_frames=0.5)
+    return {k: ttc_mod.global_ttc(ttc_mod.ttc_seconds(d, v, c, cal), c)
+            for k, (d, v) in opencv_flow_div(frames, cfg, method, masks).items()}
 
 
 def _rms(est: dict, gt: np.ndarray, cfg: Config):
@@ -178,13 +183,17 @@ def _rms(est: dict, gt: np.ndarray, cfg: Config):
     return (float(np.sqrt(np.mean(d**2))) if d.size else float("nan")), len(d), len(ks)
 
 
-def _ttc_one(model, cfg: Config, name: str, baselines: bool, frames_limit: int | None):
+def _ttc_one(model, cfg: Config, name: str, baselines: bool, frames_limit: int | None,
+             every: int = 1, baseline_cal: dict | None = None):
     seq = ttc_looming(eval_source(name), shape=cfg.image_size, ttc0=TTC0, fps=cfg.fps)
     frames = seq.frames if frames_limit is None else seq.frames[:frames_limit]
-    est, est_md, masks, valid_frac = {}, {}, {}, {}
-    for r in model.run(frames):
+    est, est_md, est_eq5, masks, valid_frac = {}, {}, {}, {}, {}
+    for r in model.run(frames, every=every):
         est[r.frame] = ttc_mod.global_ttc(r.ttc, cfg)
-        est_md[r.frame] = ttc_mod.mean_div_ttc(r.div_s, r.div_valid, cfg)
+        est_md[r.frame] = ttc_mod.mean_div_ttc(r.div_s, r.div_valid, cfg, model.cal)
+        if model.cal is not None:
+            est_eq5[r.frame] = ttc_mod.global_ttc(
+                ttc_mod.ttc_seconds(r.div_s, r.div_valid, cfg), cfg)
         masks[r.frame] = r.flow_valid
         valid_frac[r.frame] = float(np.isfinite(ttc_mod.heat_value(r.ttc, cfg)).mean())
     res = {"model": dict(zip(("rms", "n", "n_range"), _rms(est, seq.ttc, cfg))),
@@ -193,28 +202,50 @@ def _ttc_one(model, cfg: Config, name: str, baselines: bool, frames_limit: int |
            "est": {"model": [est[k] for k in sorted(est)],
                    "model (mean div)": [est_md[k] for k in sorted(est)]},
            "valid_fraction": [valid_frac[k] for k in sorted(est)]}
+    if est_eq5:
+        res["model (paper's Eq. 5)"] = dict(zip(("rms", "n", "n_range"),
+                                                _rms(est_eq5, seq.ttc, cfg)))
+        res["est"]["model (paper's Eq. 5)"] = [est_eq5[k] for k in sorted(est)]
     if baselines:
         for m in ("farneback", "dis"):
-            e = opencv_flow_ttc(frames, cfg, m, masks)
-            res[m] = dict(zip(("rms", "n", "n_range"), _rms(e, seq.ttc, cfg)))
-            res["est"][m] = [e[k] for k in sorted(est)]
+            cals = {m: None}
+            if baseline_cal and m in baseline_cal:
+                cals[f"{m} (calibrated)"] = baseline_cal[m]
+            for label, cal in cals.items():
+                e = opencv_flow_ttc(frames, cfg, m, masks, cal)
+                res[label] = dict(zip(("rms", "n", "n_range"), _rms(e, seq.ttc, cfg)))
+                res["est"][label] = [e[k] for k in sorted(est)]
     return name, res
 
 
 def evaluate_ttc(model, cfg: Config, images=TTC_IMAGES, baselines: bool = True,
-                 jobs: int = 1, frames_limit: int | None = None, progress: bool = True):
-    """Figure 4: per-sequence and pooled RMS of the global TTC, with OpenCV baselines."""
+                 jobs: int = 1, frames_limit: int | None = None, progress: bool = True,
+                 every: int = 1):
+    """Figure 4: per-sequence and pooled RMS of the global TTC, with OpenCV baselines.
+
+    ``every``: evaluate every n-th output frame only (width sweeps)."""
     from joblib import Parallel, delayed
     from tqdm import tqdm
 
+    from .calibrate import Calibration
+
     seqs = {}
+    stored = (getattr(model.forest, "meta", None) or {}).get("ttc_calibration") or {}
+    bcal = {m: Calibration.from_dict(stored[m]) for m in ("farneback", "dis") if m in stored}
     with Parallel(n_jobs=jobs, return_as="generator") as par:
-        it = par(delayed(_ttc_one)(model, cfg, n, baselines, frames_limit) for n in images)
+        it = par(delayed(_ttc_one)(model, cfg, n, baselines, frames_limit, every, bcal)
+                 for n in images)
         for name, r in tqdm(it, total=len(images), desc="ttc eval", unit="seq",
                             disable=not progress):
             seqs[name] = r
     pooled = {}
-    for m in ["model", "model (mean div)"] + (["farneback", "dis"] if baselines else []):
+    methods = ["model", "model (mean div)"]
+    if all("model (paper's Eq. 5)" in r for r in seqs.values()):
+        methods.append("model (paper's Eq. 5)")
+    if baselines:
+        methods += [m for m in ("farneback", "farneback (calibrated)", "dis", "dis (calibrated)")
+                    if all(m in r for r in seqs.values())]
+    for m in methods:
         sq, n = 0.0, 0
         for r in seqs.values():
             if r[m]["n"]:
@@ -222,7 +253,8 @@ def evaluate_ttc(model, cfg: Config, images=TTC_IMAGES, baselines: bool = True,
                 n += r[m]["n"]
         pooled[m] = math.sqrt(sq / n) if n else float("nan")
     return {"sequences": seqs, "pooled_rms": pooled,
-            "protocol": {"ttc0": TTC0, "fps": cfg.fps, "range": [cfg.ttc_min, cfg.ttc_max]}}
+            "protocol": {"ttc0": TTC0, "fps": cfg.fps, "range": [cfg.ttc_min, cfg.ttc_max],
+                         "every": every}}
 
 
 def _trend(ks: np.ndarray, est: np.ndarray, fps: float) -> dict:
@@ -250,8 +282,9 @@ def evaluate_real(model, cfg: Config, fps: float = 30.0) -> dict:
     ks, est, est_div = [], [], []
     for r in model.run(frames):
         ks.append(r.frame)
-        est.append(ttc_mod.global_ttc(ttc_mod.ttc_seconds(r.div_s, r.div_valid, c), c))
-        est_div.append(ttc_mod.mean_div_ttc(r.div_s, r.div_valid, c))
+        t = r.ttc if fps == cfg.fps else ttc_mod.ttc_seconds(r.div_s, r.div_valid, c, model.cal)
+        est.append(ttc_mod.global_ttc(t, c))
+        est_div.append(ttc_mod.mean_div_ttc(r.div_s, r.div_valid, c, model.cal))
     ks = np.array(ks)
     out = {"frames": ks.tolist(), "est": est, "est_mean_div": est_div, "fps": fps,
            "expected_slope": -1.0 / fps}

@@ -9,7 +9,7 @@ chosen pixels (what the evaluation uses).
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -18,6 +18,16 @@ from .config import Config
 from .forest import Forest
 
 __all__ = ["FloatModel", "FrameResult", "voting_weights", "vote"]
+
+
+def calibration_of(forest, cfg: Config):
+    """The TTC calibration stored with ``forest`` when ``cfg`` asks for it, else None."""
+    from .calibrate import Calibration
+
+    if forest is None or not cfg.ttc_calibrated:
+        return None
+    meta = getattr(forest, "meta", None) or {}
+    return Calibration.from_dict((meta.get("ttc_calibration") or {}).get("model"))
 
 
 def voting_weights(cfg: Config) -> np.ndarray:
@@ -41,6 +51,7 @@ class FrameResult:
 
     ``vx``, ``vy`` (px/frame), ``valid_x``, ``valid_y``; ``div`` (1/frame) and ``div_ok``;
     ``div_s`` smoothed and ``div_valid``; ``ttc`` in seconds (NaN invalid, inf receding).
+    ``codes``: the integer outputs, from the fixed-point model only.
     """
 
     frame: int
@@ -53,6 +64,7 @@ class FrameResult:
     div_s: np.ndarray
     div_valid: np.ndarray
     ttc: np.ndarray
+    codes: dict | None = field(default=None, repr=False)
 
     @property
     def valid(self) -> np.ndarray:
@@ -88,6 +100,7 @@ class FloatModel:
         self.forest = forest
         self.method = method
         self._weights = voting_weights(cfg) if method == "voting" else None
+        self.cal = calibration_of(forest, cfg)
 
     # --- stages ------------------------------------------------------------------
     def dog(self, frame: np.ndarray) -> np.ndarray:
@@ -135,15 +148,16 @@ class FloatModel:
     def from_flow(self, index, vx, vy, valid_x, valid_y) -> FrameResult:
         div, ok = ttc.divergence(vx, vy, valid_x, valid_y)
         div_s, valid = ttc.smooth(div, ok, self.cfg)
-        t = ttc.ttc_seconds(div_s, valid, self.cfg)
+        t = ttc.ttc_seconds(div_s, valid, self.cfg, self.cal)
         return FrameResult(index, vx, vy, valid_x, valid_y, div, ok, div_s, valid, t)
 
-    def run(self, frames, progress=None):
-        """Yield a :class:`FrameResult` for each frame from the ``nt``-th on."""
+    def run(self, frames, progress=None, every: int = 1):
+        """Yield a :class:`FrameResult` for each frame from the ``nt``-th on (every
+        ``every``-th of them only, when set)."""
         window = deque(maxlen=self.cfg.nt)
         for k, f in enumerate(frames):
             window.append(self.dog(f))
-            if len(window) == self.cfg.nt:
+            if len(window) == self.cfg.nt and (k - self.cfg.nt + 1) % every == 0:
                 res = self.from_flow(k, *self.flow_from_dogs(np.stack(window)))
                 if progress is not None:
                     progress(k)

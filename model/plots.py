@@ -73,15 +73,19 @@ def flow_plots(res: dict, out: Path) -> None:
 
 def ttc_table(res: dict) -> str:
     methods = list(res["pooled_rms"])
+    seqs = res["sequences"]
     lines = ["Figure 4: RMS of global TTC vs ground truth (s); 'model' is the paper's mean of "
-             "clamped per-pixel TTC, 'mean div' the TTC of the mean divergence",
-             f"{'sequence':<12}" + "".join(f"{m.replace('model (mean div)', 'mean div'):>12}"
-                                           for m in methods) + f"{'frames':>8}"]
-    for name, r in res["sequences"].items():
-        lines.append(f"{name:<12}" + "".join(f"{r[m]['rms']:>12.3f}" for m in methods)
-                     + f"{r['model']['n']:>5}/{r['model']['n_range']}")
-    lines.append(f"{'pooled':<12}" + "".join(f"{res['pooled_rms'][m]:>12.3f}" for m in methods))
-    lines.append(f"{'paper':<12}{res['paper']['ttc_rms_synthetic']:>12.3f}")
+             "clamped per-pixel TTC (through the calibrated table when the forest has one), "
+             "'mean div' the TTC of the mean divergence, 'paper's Eq. 5' the uncalibrated table",
+             f"{'method':<28}" + "".join(f"{n:>11}" for n in seqs) + f"{'pooled':>11}"]
+    for m in methods:
+        lines.append(f"{m:<28}" + "".join(f"{r[m]['rms']:>11.3f}" for r in seqs.values())
+                     + f"{res['pooled_rms'][m]:>11.3f}")
+    lines.append(f"{'paper':<28}" + " " * 11 * len(seqs)
+                 + f"{res['paper']['ttc_rms_synthetic']:>11.3f}")
+    first = next(iter(seqs.values()))
+    lines.append(f"frames with ground truth in range: "
+                 f"{first['model']['n']}/{first['model']['n_range']} per sequence")
     if "real" in res:
         rl = res["real"]
         lines.append(f"real (NASA Coke can, {rl['fps']:g} fps assumed): slope "

@@ -208,7 +208,7 @@ def _set_key(cfg: Config, seed: int) -> str:
     import json
 
     skip = {"feature", "opponent", "cross_channel", "n_trees", "max_splits", "max_depth", "min_samples_leaf",
-            "max_features", "name"}
+            "max_features", "name", "fx"}
     d = {k: v for k, v in cfg.describe().items() if k not in skip}
     d["seed"] = seed
     d["_v"] = 2

@@ -47,14 +47,17 @@ def smooth(div: np.ndarray, ok: np.ndarray, cfg: Config):
     return mean, valid
 
 
-def ttc_seconds(div_s: np.ndarray, valid: np.ndarray, cfg: Config) -> np.ndarray:
+def ttc_seconds(div_s: np.ndarray, valid: np.ndarray, cfg: Config, cal=None) -> np.ndarray:
     """Eq. (5) in seconds: ``(2 / div - latency) / fps``.
 
     NaN where invalid, +inf where the divergence is not positive (nothing approaches);
-    not below 0 (a collision the latency term places in the past is imminent).
+    not below 0 (a collision the latency term places in the past is imminent).  ``cal``
+    (:class:`~tauflow.model.calibrate.Calibration`) first maps the measured divergence to
+    the true one it stands for.
     """
+    d = div_s if cal is None else cal.true_div(div_s)
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = (2.0 / div_s - cfg.latency) / cfg.fps
+        t = (2.0 / d - cfg.latency) / cfg.fps
     t = np.where(div_s > 0, np.maximum(t, 0.0), np.inf)
     return np.where(valid, t, np.nan)
 
@@ -74,7 +77,7 @@ def global_ttc(ttc: np.ndarray, cfg: Config) -> float:
     return float(v.mean()) if v.size else float("nan")
 
 
-def mean_div_ttc(div_s: np.ndarray, valid: np.ndarray, cfg: Config) -> float:
+def mean_div_ttc(div_s: np.ndarray, valid: np.ndarray, cfg: Config, cal=None) -> float:
     """A frame's TTC from its mean valid smoothed divergence, unclamped (s).
 
     A second global estimator beside :func:`global_ttc`: free of the bias that averaging
@@ -84,4 +87,5 @@ def mean_div_ttc(div_s: np.ndarray, valid: np.ndarray, cfg: Config) -> float:
     d = div_s[valid]
     if not d.size or d.mean() <= 0:
         return float("nan")
-    return float((2.0 / d.mean() - cfg.latency) / cfg.fps)
+    m = d.mean() if cal is None else float(cal.true_div(d.mean()))
+    return float((2.0 / m - cfg.latency) / cfg.fps)

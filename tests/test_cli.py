@@ -105,3 +105,35 @@ def test_video_roundtrip(tmp_path):
     frames = tio.read_frames([str(tmp_path / "v.mp4")], min_frames=DEFAULT.nt)
     assert frames.shape == (DEFAULT.nt, 32, 48) and frames.dtype == np.uint8
     assert abs(int(frames[5].mean()) - 50) <= 3
+
+
+def test_fixed_model_on_users_frames_matches_float_closely(tmp_path):
+    n = DEFAULT.nt
+    d = _frames(tmp_path / "ok", n, size=(96, 104))
+    for kind in ("float", "fixed"):
+        r = run("flow", d, "--out", tmp_path / f"{kind}.npz", "--model", kind)
+        assert r.returncode == 0, r.stderr
+    with np.load(tmp_path / "float.npz") as a, np.load(tmp_path / "fixed.npz") as b:
+        assert np.array_equal(a["valid"], b["valid"])
+        v = a["valid"]
+        assert v.any()
+        assert np.abs(a["vx"][v] - b["vx"][v]).mean() < 0.05
+        # fixed-point flow is a whole number of LSBs
+        q = b["vx"] * 2.0**DEFAULT.fx.flow.frac
+        assert np.array_equal(q, np.rint(q))
+
+
+def test_fixed_commands(tmp_path):
+    r = run("fixed", "ops")
+    assert r.returncode == 0, r.stderr
+    from tauflow.model.fixed import op_counts
+    total = op_counts(DEFAULT)["used_total"][0]
+    totals = [ln.split() for ln in r.stdout.splitlines() if ln.strip().startswith("total")]
+    assert int(totals[1][1]) == total and int(totals[0][1]) > 4 * total
+    assert "multipliers at 65 cycles/pixel" in r.stdout
+    r = run("fixed", "bounds")
+    assert r.returncode == 0 and "(all accumulators < 2**47: True)" in r.stdout
+    r = run("fixed", "image", "--out", tmp_path / "img")
+    assert r.returncode == 0, r.stderr
+    assert len(list((tmp_path / "img").glob("tree_*.hex"))) == DEFAULT.n_trees
+    _one_line_error(run("fixed", "sweep", "--only", "no such variant"))

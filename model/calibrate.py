@@ -1,0 +1,150 @@
+"""Calibration of the TTC table to the flow estimator's bias: ``tauflow calibrate``.
+
+Why: the forest's flow is the conditional mean of speed given the energies.  Where the
+energies resolve speed poorly (small speeds: fT steps of 0.05 cycle/frame over NT = 15
+frames) it shrinks toward zero: on validation translations the mean estimate is 0.69 of
+the true speed at 0.25 px/frame, 0.85 at 0.5, 0.97 at 1 (the paper preset's raw
+energies: 0.23, 0.55, 0.70).  A looming object's divergence is then low, the more so the
+longer the TTC, and Eq. (5), ``TTC = 2 / div - NT/2``, which assumes an unbiased
+divergence, reads TTC long.
+
+What: the table maps the smoothed divergence ``d`` through the true divergence it
+stands for, ``g(d) = a * d0 * (d / d0) ** c`` (``d0 = 0.02``/frame, about 3 s), before
+Eq. (5).  ``a`` and ``c`` minimise the squared error of the per-frame global TTC (the
+Figure 4 estimator) on the Section 3.2 looming sequences of the *validation* views of
+the training photographs (:func:`~tauflow.model.data.validation_images`): never the
+evaluation images.  The hardware cost is nil: the table's divergence thresholds move.
+``a = 1, c = 1`` is the paper's table.
+
+The fit is stored in the forest file's ``meta["ttc_calibration"]`` (it belongs to the
+forest it corrects); ``Config.ttc_calibrated`` turns its use on or off.  The OpenCV
+baselines of the evaluation get the same treatment (their own fit on the same
+sequences), so the comparison stays fair.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import Config
+
+__all__ = ["Calibration", "IDENTITY", "collect", "fit", "calibrate"]
+
+D0 = 0.02
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """``true divergence = a * d0 * (d / d0) ** c`` for ``d > 0``; identity otherwise."""
+
+    a: float = 1.0
+    c: float = 1.0
+    d0: float = D0
+
+    def true_div(self, d):
+        d = np.asarray(d, dtype=np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            g = self.a * self.d0 * np.power(np.maximum(d, 1e-300) / self.d0, self.c)
+        return np.where(d > 0, g, d)
+
+    def measured_div(self, t):
+        """Inverse of :meth:`true_div` for positive true divergences."""
+        t = np.asarray(t, dtype=np.float64)
+        return self.d0 * np.power(t / (self.a * self.d0), 1.0 / self.c)
+
+    def as_dict(self) -> dict:
+        return {"a": self.a, "c": self.c, "d0": self.d0}
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "Calibration | None":
+        return None if d is None else cls(float(d["a"]), float(d["c"]), float(d.get("d0", D0)))
+
+
+IDENTITY = Calibration()
+
+
+def _frame_ttc(samples: np.ndarray, cal: Calibration, cfg: Config) -> float:
+    """The Figure 4 estimator on a frame's valid smoothed divergences."""
+    from . import ttc
+
+    t = ttc.ttc_seconds(samples, np.ones(samples.shape, bool), cfg, cal)
+    return ttc.global_ttc(t, cfg)
+
+
+def _collect_one(model, cfg: Config, name: str, img, every: int, per_frame: int, seed: int):
+    from .evaluate import TTC0, opencv_flow_div
+    from .sequences import ttc_looming
+
+    seq = ttc_looming(img, shape=cfg.image_size, ttc0=TTC0, fps=cfg.fps)
+    rng = np.random.default_rng(seed)
+    out = {"model": [], "farneback": [], "dis": []}
+    masks = {}
+    for r in model.run(seq.frames, every=every):
+        gt = float(seq.ttc[r.frame])
+        if not cfg.ttc_min - 0.5 <= gt <= cfg.ttc_max + 0.5:
+            continue
+        d = r.div_s[r.div_valid]
+        if d.size:
+            out["model"].append((gt, rng.choice(d, min(per_frame, d.size), replace=False)))
+        masks[r.frame] = (gt, r.flow_valid)
+    for m in ("farneback", "dis"):
+        maps = opencv_flow_div(seq.frames, cfg, m, {k: v for k, (_, v) in masks.items()})
+        for k, (div_s, valid) in maps.items():
+            d = div_s[valid]
+            if d.size:
+                out[m].append((masks[k][0], rng.choice(d, min(per_frame, d.size), replace=False)))
+    return name, out
+
+
+def collect(model, cfg: Config, images, every: int = 3, per_frame: int = 3000,
+            jobs: int = 2, progress: bool = True) -> dict:
+    """Per method, a list of ``(true TTC, sample of valid smoothed divergences)``."""
+    from joblib import Parallel, delayed
+    from tqdm import tqdm
+
+    data: dict = {"model": [], "farneback": [], "dis": []}
+    with Parallel(n_jobs=jobs, return_as="generator") as par:
+        it = par(delayed(_collect_one)(model, cfg, n, img, every, per_frame, i)
+                 for i, (n, img) in enumerate(images))
+        for _, out in tqdm(it, total=len(images), desc="calibration", unit="seq",
+                           disable=not progress):
+            for k, v in out.items():
+                data[k].extend(v)
+    return data
+
+
+def fit(frames: list, cfg: Config, latency: float | None = None) -> tuple[Calibration, dict]:
+    """Least-squares ``(a, c)`` of the per-frame global TTC over frames with true TTC in
+    the table's range; returns the calibration and the RMS before and after."""
+    from scipy.optimize import minimize
+
+    c = cfg if latency is None else cfg.replace(latency_frames=latency)
+    sel = [(gt, d) for gt, d in frames if cfg.ttc_min <= gt <= cfg.ttc_max]
+    if not sel:
+        raise ValueError("no calibration frames in the table's range")
+
+    def rms(cal):
+        e = np.array([_frame_ttc(d, cal, c) - gt for gt, d in sel])
+        e = e[np.isfinite(e)]
+        return float(np.sqrt(np.mean(e**2))) if e.size else float("inf")
+
+    res = minimize(lambda p: rms(Calibration(math.exp(p[0]), p[1])), x0=[0.0, 1.0],
+                   method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6})
+    cal = Calibration(math.exp(res.x[0]), float(res.x[1]))
+    return cal, {"rms_before": rms(IDENTITY), "rms_after": rms(cal), "frames": len(sel)}
+
+
+def calibrate(model, cfg: Config, images, every: int = 3, jobs: int = 2,
+              progress: bool = True) -> dict:
+    """Fit the model's and the OpenCV baselines' calibrations on ``images``."""
+    data = collect(model, cfg, images, every=every, jobs=jobs, progress=progress)
+    out = {}
+    for m, frames in data.items():
+        cal, info = fit(frames, cfg, latency=None if m == "model" else 0.5)
+        out[m] = {**cal.as_dict(), **info}
+    out["images"] = [n for n, _ in images]
+    out["every"] = every
+    return out

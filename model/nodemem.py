@@ -1,0 +1,197 @@
+"""The quantised forest: the node memories the RTL's tree engines load.
+
+Node word (``node_word_bits`` = 8 + 24 + 12 + 12 = 56 bits for the default formats),
+most significant field first::
+
+    [ feature : node_feature_bits ][ threshold : feature.width ][ left : addr ][ right : addr ]
+
+A split node goes to ``left`` when ``x[feature] <= threshold`` (signed compare of the
+feature word), else to ``right``.  A leaf has ``feature`` all ones (``LEAF``); its value
+(flow format, ``leaf.width`` bits, two's complement) sits in the low bits of the threshold
+field, sign-extended; its child fields are zero.  Node 0 of each tree is the root; nodes
+are in preorder, so every child address is larger than its parent's.
+
+Files (:func:`write_image`): ``tree_NN.hex``, one word per line as fixed-width hex (the
+``$readmemh`` format, one memory per tree engine), ``forest.json`` listing the trees,
+field widths and the node count of each.
+
+Thresholds are quantised in the feature word's own format: with the feature code
+``c = x * scale``, ``x <= t`` becomes ``c <= floor(t * scale)``, so the fixed model and the
+RTL make the same comparison on the same integer.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .config import Config
+from .fixedpoint import quantize, saturate
+
+__all__ = ["QuantForest", "feature_scale", "write_image", "read_image", "node_word_bits"]
+
+
+def node_word_bits(cfg: Config) -> int:
+    fx = cfg.fx
+    return fx.node_feature_bits + fx.feature.width + 2 * fx.node_addr_bits
+
+
+def feature_scale(cfg: Config) -> np.ndarray:
+    """Codes per float-model feature unit, for each forest input."""
+    fx = cfg.fx
+    log = 2.0**fx.log_frac
+    per = np.full(cfg.n_features, log)
+    if cfg.feature == "raw":
+        from .energy import RAW_SCALE
+        e = 255.0**2 * 2.0 ** (2 * fx.spatial.frac)  # energy codes per float energy unit
+        per[:] = e / RAW_SCALE / 2.0**fx.raw_shift
+    own = np.concatenate([per, np.full(cfg.n_inputs // (2 if cfg.cross_channel else 1)
+                                       - cfg.n_features, log)])
+    return np.concatenate([own, own]) if cfg.cross_channel else own
+
+
+@dataclass
+class QuantForest:
+    """Integer trees: ``feature`` (-1 at a leaf), ``threshold`` and ``leaf`` codes,
+    ``left``/``right`` node addresses, ``n_nodes`` per tree."""
+
+    feature: np.ndarray
+    threshold: np.ndarray
+    left: np.ndarray
+    right: np.ndarray
+    leaf: np.ndarray
+    n_nodes: np.ndarray
+    config: Config
+
+    @property
+    def n_trees(self) -> int:
+        return self.feature.shape[0]
+
+    @property
+    def LEAF(self) -> int:
+        return (1 << self.config.fx.node_feature_bits) - 1
+
+    @classmethod
+    def from_forest(cls, forest, cfg: Config | None = None) -> "QuantForest":
+        cfg = forest.config if cfg is None else cfg
+        fx = cfg.fx
+        if forest.feature.shape[1] > 1 << fx.node_addr_bits:
+            raise ValueError("a tree has more nodes than the node address reaches")
+        if cfg.n_inputs >= (1 << fx.node_feature_bits) - 1:
+            raise ValueError("feature index field too narrow for the forest inputs")
+        split = forest.feature >= 0
+        f = np.where(split, forest.feature, 0).astype(np.int64)
+        scale = feature_scale(cfg)[f]
+        thr = np.floor(forest.threshold * scale)
+        thr = np.where(split, saturate(np.clip(thr, -2.0**62, 2.0**62).astype(np.int64),
+                                       fx.feature), 0)
+        leaf = np.where(split, 0, quantize(forest.value, fx.leaf))
+        return cls(np.where(split, forest.feature, -1).astype(np.int64), thr,
+                   np.where(split, forest.left, 0).astype(np.int64),
+                   np.where(split, forest.right, 0).astype(np.int64),
+                   leaf, np.asarray(forest.n_nodes, dtype=np.int64), cfg)
+
+    def traverse(self, x: np.ndarray):
+        """Leaf codes ``(T, n)`` and split nodes visited ``(T, n)`` for feature codes
+        ``x`` ``(n, n_inputs)`` (int64)."""
+        x = np.asarray(x, dtype=np.int64)
+        n = x.shape[0]
+        t = np.arange(self.n_trees)[:, None]
+        rows = np.arange(n)[None, :]
+        node = np.zeros((self.n_trees, n), dtype=np.int64)
+        depth = np.zeros((self.n_trees, n), dtype=np.int64)
+        for _ in range(self.config.max_depth + 1):
+            f = self.feature[t, node]
+            split = f >= 0
+            if not split.any():
+                break
+            go_left = x[rows, np.maximum(f, 0)] <= self.threshold[t, node]
+            child = np.where(go_left, self.left[t, node], self.right[t, node])
+            node = np.where(split, child, node)
+            depth += split
+        return self.leaf[t, node], depth
+
+    # --- memory image ----------------------------------------------------------------
+    def words(self) -> list[list[int]]:
+        """Node words of each tree (Python ints, ``node_word_bits`` wide)."""
+        fx = self.config.fx
+        a, w = fx.node_addr_bits, fx.feature.width
+        mask_w = (1 << w) - 1
+        out = []
+        for k in range(self.n_trees):
+            tree = []
+            for i in range(int(self.n_nodes[k])):
+                if self.feature[k, i] < 0:
+                    word = (self.LEAF << (w + 2 * a)) | ((int(self.leaf[k, i]) & mask_w) << (2 * a))
+                else:
+                    word = ((int(self.feature[k, i]) << (w + 2 * a))
+                            | ((int(self.threshold[k, i]) & mask_w) << (2 * a))
+                            | (int(self.left[k, i]) << a) | int(self.right[k, i]))
+                tree.append(word)
+            out.append(tree)
+        return out
+
+    @classmethod
+    def from_words(cls, words: list[list[int]], cfg: Config) -> "QuantForest":
+        fx = cfg.fx
+        a, w = fx.node_addr_bits, fx.feature.width
+        leaf_id = (1 << fx.node_feature_bits) - 1
+        size = max(len(t) for t in words)
+        T = len(words)
+        feature = np.full((T, size), -1, np.int64)
+        thr, left, right, leaf = (np.zeros((T, size), np.int64) for _ in range(4))
+
+        def signed(v, bits):
+            return v - (1 << bits) if v >> (bits - 1) else v
+
+        for k, tree in enumerate(words):
+            for i, word in enumerate(tree):
+                fi = word >> (w + 2 * a)
+                field = signed((word >> (2 * a)) & ((1 << w) - 1), w)
+                if fi == leaf_id:
+                    leaf[k, i] = field
+                else:
+                    feature[k, i] = fi
+                    thr[k, i] = field
+                    left[k, i] = (word >> a) & ((1 << a) - 1)
+                    right[k, i] = word & ((1 << a) - 1)
+        nn = np.array([len(t) for t in words], np.int64)
+        return cls(feature, thr, left, right, leaf, nn, cfg)
+
+
+def write_image(qf: QuantForest, folder) -> Path:
+    """Write ``tree_NN.hex`` and ``forest.json`` into ``folder``; returns the folder."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    bits = node_word_bits(qf.config)
+    digits = (bits + 3) // 4
+    words = qf.words()
+    for k, tree in enumerate(words):
+        (folder / f"tree_{k:02d}.hex").write_text("".join(f"{v:0{digits}x}\n" for v in tree))
+    fx = qf.config.fx
+    meta = {"format": "tauflow-node-memory", "version": 1, "trees": len(words),
+            "word_bits": bits, "depth": 1 << fx.node_addr_bits,
+            "fields_msb_first": {"feature": fx.node_feature_bits,
+                                 "threshold": fx.feature.width,
+                                 "left": fx.node_addr_bits, "right": fx.node_addr_bits},
+            "leaf_feature": qf.LEAF, "leaf_value_bits": fx.leaf.width,
+            "threshold_format": str(fx.feature), "leaf_format": str(fx.leaf),
+            "n_nodes": [len(t) for t in words],
+            "bytes": sum(len(t) for t in words) * bits / 8}
+    (folder / "forest.json").write_text(json.dumps(meta, indent=1) + "\n")
+    return folder
+
+
+def read_image(folder, cfg: Config) -> QuantForest:
+    folder = Path(folder)
+    meta = json.loads((folder / "forest.json").read_text())
+    if meta.get("format") != "tauflow-node-memory" or meta.get("word_bits") != node_word_bits(cfg):
+        raise ValueError(f"{folder}: not a node memory image for this configuration")
+    words = []
+    for k in range(meta["trees"]):
+        lines = (folder / f"tree_{k:02d}.hex").read_text().split()
+        words.append([int(v, 16) for v in lines])
+    return QuantForest.from_words(words, cfg)
