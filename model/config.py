@@ -129,8 +129,9 @@ class Formats:
     #: Largest relative error allowed of the shift-add constant that divides the sum
     #: of the tree outputs by the number of trees (more terms until met).
     avg_max_error: float = 2.0**-9
-    #: Reciprocal table of the smoothing window's valid count: fractional bits.
-    recip_frac: int = 28
+    #: Reciprocal table of the smoothing window's valid count: fractional bits (27: the
+    #: largest entry, 1/1261, fits 18 signed bits, one DSP48E1 B port).
+    recip_frac: int = 27
     #: Smoothed divergence, 1/frame: what the TTC table compares.
     div: Fmt = Fmt(24, 18)
     ttc_code_bits: int = 6

@@ -31,7 +31,18 @@ import numpy as np
 from .config import Config
 from .fixedpoint import quantize, saturate
 
-__all__ = ["QuantForest", "feature_scale", "write_image", "read_image", "node_word_bits"]
+__all__ = ["QuantForest", "feature_scale", "write_image", "read_image", "node_word_bits",
+           "memory_depth"]
+
+
+def memory_depth(cfg: Config) -> int:
+    """Words of each node memory: the next power of two holding the largest tree a
+    forest of ``cfg`` can have (``2 * max_splits + 1`` nodes), at most the
+    ``2**node_addr_bits`` the child fields reach.  Any forest trained for ``cfg``
+    (``Forest.check``) then fits, so a new forest loads through the RTL's write port
+    without a new bitstream (1024 words for the default 500 splits)."""
+    need = 2 * cfg.max_splits + 1
+    return min(1 << (need - 1).bit_length(), 1 << cfg.fx.node_addr_bits)
 
 
 def node_word_bits(cfg: Config) -> int:
@@ -78,8 +89,8 @@ class QuantForest:
     def from_forest(cls, forest, cfg: Config | None = None) -> "QuantForest":
         cfg = forest.config if cfg is None else cfg
         fx = cfg.fx
-        if forest.feature.shape[1] > 1 << fx.node_addr_bits:
-            raise ValueError("a tree has more nodes than the node address reaches")
+        if int(np.max(forest.n_nodes)) > memory_depth(cfg):
+            raise ValueError("a tree has more nodes than the node memory holds")
         if cfg.n_inputs >= (1 << fx.node_feature_bits) - 1:
             raise ValueError("feature index field too narrow for the forest inputs")
         split = forest.feature >= 0
@@ -173,7 +184,7 @@ def write_image(qf: QuantForest, folder) -> Path:
         (folder / f"tree_{k:02d}.hex").write_text("".join(f"{v:0{digits}x}\n" for v in tree))
     fx = qf.config.fx
     meta = {"format": "tauflow-node-memory", "version": 1, "trees": len(words),
-            "word_bits": bits, "depth": 1 << fx.node_addr_bits,
+            "word_bits": bits, "depth": memory_depth(qf.config),
             "fields_msb_first": {"feature": fx.node_feature_bits,
                                  "threshold": fx.feature.width,
                                  "left": fx.node_addr_bits, "right": fx.node_addr_bits},

@@ -97,7 +97,7 @@ def test_reciprocal_table():
     assert first == n - DEFAULT.max_invalid == 1681 - 420
     counts = np.arange(first, n + 1)
     assert np.abs(r * counts / 2.0**DEFAULT.fx.recip_frac - 1).max() < 2.0**-17
-    assert r.max() < 2**18  # fits a DSP48E1 B port
+    assert r.max() < 2**17  # fits a DSP48E1 B port (18 bits, signed)
 
 
 def test_ttc_lookup_table():
