@@ -1,0 +1,105 @@
+"""cocotb tests of :class:`tauflow.rtl.forest.Forest` (driven by ``tests/test_rtl_forest.py``).
+
+Test data (:func:`tauflow.sim.runner.load_data`): ``config`` (``Config.describe()``),
+``feat_x``, ``feat_y`` ``(n, n_inputs)`` feature codes, ``ok_x``, ``ok_y`` ``(n,)``; the
+expected ``vx``, ``vy`` and the stage's exact ``interval`` and ``latency`` per sample
+(:func:`tauflow.rtl.forest.forest_cycles`); ``stall_in``, ``stall_out``, ``seed``,
+``stall_scale`` (:meth:`~tauflow.sim.streams.Stall.named`).
+``forest_rewrite`` also takes ``wr_tree``, ``wr_words`` (the new tree's node words) and
+``vx2``, ``vy2``, ``interval2``, ``latency2`` (expected with the new tree).
+"""
+
+from __future__ import annotations
+
+import cocotb
+import numpy as np
+from cocotb.triggers import RisingEdge
+
+from tauflow.model.config import Config
+from tauflow.rtl.layouts import flow_layout, forest_in_layout
+from tauflow.sim.runner import load_data
+from tauflow.sim.streams import Stall, StreamSink, StreamSource, clock_reset
+
+
+class TB:
+    def __init__(self, dut, d):
+        self.dut = dut
+        self.d = d
+        self.cfg = Config.from_dict(d["config"])
+        scale = d["stall_scale"]
+        self.src = StreamSource(dut, "i", forest_in_layout(self.cfg),
+                                stall=Stall.named(d["stall_in"], d["seed"], scale=scale))
+        self.sink = StreamSink(dut, "o", flow_layout(self.cfg),
+                               stall=Stall.named(d["stall_out"], d["seed"], phase=1,
+                                                 scale=scale))
+        dut.wr_en.value = 0
+        dut.wr_tree.value = 0
+        dut.wr_addr.value = 0
+        dut.wr_data.value = 0
+
+    def beats(self):
+        d = self.d
+        n = len(d["ok_x"])
+        return [{"feat_x": d["feat_x"][k].tolist(), "feat_y": d["feat_y"][k].tolist(),
+                 "ok_x": int(d["ok_x"][k]), "ok_y": int(d["ok_y"][k]),
+                 "sof": int(k == 0), "eol": int(k == n - 1)} for k in range(n)]
+
+    async def stream(self, vx, vy, interval, latency):
+        """Send every sample, check every output and the exact cycle counts."""
+        first_in, first_out = len(self.src.cycles), len(self.sink.beats)
+        beats = self.beats()
+        self.src.send(beats)
+        n = len(beats)
+        await self.sink.wait(first_out + n, timeout_cycles=200 * n + 1000)
+        await self.sink.assert_empty()
+        assert self.src.idle
+        got = self.sink.beats[first_out:]
+        bad = []
+        for k, (g, b) in enumerate(zip(got, beats)):
+            want = {"vx": int(vx[k]), "vy": int(vy[k]), "ok_x": b["ok_x"],
+                    "ok_y": b["ok_y"], "sof": b["sof"], "eol": b["eol"]}
+            if g != want:
+                bad.append((k, g, want))
+        assert not bad, f"{len(bad)} of {n} outputs differ, first {bad[:3]}"
+        cin = np.array(self.src.cycles[first_in:])
+        cout = np.array(self.sink.cycles[first_out:])
+        if self.d["stall_out"] == "none":
+            lat = cout - cin
+            assert np.array_equal(lat, latency), (
+                f"latency differs at {np.flatnonzero(lat != latency)[:5]}: "
+                f"{lat[lat != latency][:5]} != {latency[lat != latency][:5]}")
+        if self.d["stall_in"] == "none" and self.d["stall_out"] == "none":
+            gap = np.diff(cin)
+            assert np.array_equal(gap, interval[:-1]), (
+                f"interval differs at {np.flatnonzero(gap != interval[:-1])[:5]}")
+        self.dut._log.info("%d samples, %d cycles, mean %.2f cycles per sample", n,
+                           int(cout[-1] - cin[0]), (cout[-1] - cin[0]) / n)
+
+    async def write_tree(self, tree: int, words) -> None:
+        dut = self.dut
+        for a, w in enumerate(words):
+            await RisingEdge(dut.clk)
+            dut.wr_tree.value = tree
+            dut.wr_addr.value = a
+            dut.wr_data.value = int(w)
+            dut.wr_en.value = 1
+        await RisingEdge(dut.clk)
+        dut.wr_en.value = 0
+
+
+@cocotb.test()
+async def forest_stream(dut):
+    d = load_data()
+    await clock_reset(dut)
+    tb = TB(dut, d)
+    await tb.stream(d["vx"], d["vy"], d["interval"], d["latency"])
+
+
+@cocotb.test()
+async def forest_rewrite(dut):
+    d = load_data()
+    await clock_reset(dut)
+    tb = TB(dut, d)
+    await tb.stream(d["vx"], d["vy"], d["interval"], d["latency"])
+    await tb.write_tree(int(d["wr_tree"]), d["wr_words"])
+    await tb.stream(d["vx2"], d["vy2"], d["interval2"], d["latency2"])
