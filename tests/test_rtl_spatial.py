@@ -1,0 +1,258 @@
+"""Spatial energy stage (rtl/spatial_energy.py) against
+tauflow.model.fixed.spatial_energy, bit for bit, borders included.
+
+Two tiers: amaranth.sim on tiny frames of the small configuration, and cocotb +
+Verilator (``runner.run_stream``) on the emitted Verilog: the small configuration on
+small frames with the default bank and a faster one, and the full configuration on a
+tiny frame, each under no, periodic and seeded random stalls on input and output, two
+consecutive frames per run: uniform random temporal codes over the whole
+``cfg.fx.temporal`` range (with saturating blocks), and the temporal codes of a
+translating Middlebury crop.  Every output beat (energies and framing) is compared with
+the model.
+"""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+from amaranth.sim import Simulator
+
+from tauflow.model import data, fixed, sequences
+from tauflow.model.config import DEFAULT, small_config
+from tauflow.rtl.layouts import energy_layout, temporal_layout
+from tauflow.rtl.spatial_energy import SpatialEnergy, gabor_plan, gabor_terms
+from tauflow.sim import runner
+
+CONFIGS = {"small": small_config(), "default": DEFAULT}
+STALLS = ("none", "periodic", "random")
+
+
+def random_temporal(cfg, n: int, h: int, w: int, seed: int):
+    """``(re, im)`` of shape ``(n, F, H, W)``: uniform codes over the whole temporal
+    range, ``im[:, 0] = 0``; a block of each frame at the format's extremes (the Gabor
+    sums saturate there)."""
+    rng = np.random.default_rng(seed)
+    t = cfg.fx.temporal
+    F = len(cfg.ft_pos)
+    re = rng.integers(t.min, t.max + 1, size=(n, F, h, w))
+    im = rng.integers(t.min, t.max + 1, size=(n, F, h, w))
+    hb, wb = max(1, h // 2), max(1, w // 2)
+    sign = np.where((np.arange(wb) // 2) % 2 == 0, t.max, t.min)
+    re[0, :, :hb, :wb] = sign
+    im[0, :, :hb, :wb] = -sign - 1
+    if n > 1:
+        re[1, :, hb:, wb:] = t.max
+        im[1, :, hb:, wb:] = t.min
+    im[:, 0] = 0
+    return re, im
+
+
+def real_temporal(cfg, n: int, h: int, w: int, image: str = "Grove"):
+    """Temporal codes of ``n`` consecutive windows of a Middlebury image translating by
+    (1.5, -0.7) pixels/frame, each the middle ``h`` x ``w`` crop."""
+    img = data.eval_image(image)
+    seq = sequences.translation(img, 1.5, -0.7, cfg.nt + n - 1)
+    y0, x0 = (img.shape[0] - h) // 2, (img.shape[1] - w) // 2
+    dogs = fixed.dog(seq.frames[:, y0:y0 + h, x0:x0 + w], cfg)
+    out = [fixed.temporal(dogs[k:k + cfg.nt], cfg) for k in range(n)]
+    return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
+
+
+def expected(re, im, cfg):
+    """Model energies ``(ex, ey)``, each ``(n, n_features, H, W)``."""
+    out = [fixed.spatial_energy(re[k], im[k], cfg) for k in range(len(re))]
+    return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
+
+
+def columns(re, im):
+    """Raster-order input columns (``temporal_layout``) of ``(n, F, H, W)`` codes."""
+    n, F, h, w = re.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    return {"re": re.transpose(0, 2, 3, 1).reshape(-1, F),
+            "im": im.transpose(0, 2, 3, 1).reshape(-1, F),
+            "full": np.ones(n * h * w, np.int64),
+            "sof": np.tile(((yy == 0) & (xx == 0)).ravel(), n).astype(np.int64),
+            "eol": np.tile((xx == w - 1).ravel(), n).astype(np.int64)}
+
+
+def check(out: dict, re, im, cfg):
+    ex, ey = expected(re, im, cfg)
+    n, nf, h, w = ex.shape
+    cols = columns(re, im)
+    want = {"ex": ex.transpose(0, 2, 3, 1).reshape(-1, nf),
+            "ey": ey.transpose(0, 2, 3, 1).reshape(-1, nf),
+            "sof": cols["sof"], "eol": cols["eol"]}
+    assert len(out["sof"]) == n * h * w
+    bad = np.zeros(n * h * w, bool)
+    for k, v in want.items():
+        g = np.asarray(out[k])
+        bad |= (g != v) if g.ndim == 1 else (g != v).any(axis=1)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        f, rem = divmod(k, h * w)
+        raise AssertionError(
+            f"{bad.sum()} of {bad.size} beats differ; first frame {f} (y={rem // w}, "
+            f"x={rem % w}): got ex={np.asarray(out['ex'])[k].tolist()} "
+            f"ey={np.asarray(out['ey'])[k].tolist()} sof={out['sof'][k]} "
+            f"eol={out['eol'][k]}; model ex={want['ex'][k].tolist()} "
+            f"ey={want['ey'][k].tolist()}")
+
+
+def test_schedule():
+    assert len(gabor_terms(DEFAULT)) == 2584      # 2 x 4 x (8 x 82 + 41) less zero taps
+    assert SpatialEnergy.cycles_per_pixel(cfg=DEFAULT) == 58 <= 65
+    assert SpatialEnergy.multipliers_of(cfg=DEFAULT) == 110
+    assert SpatialEnergy.multipliers_of(cfg=DEFAULT, cycles=60) == 106
+    assert SpatialEnergy.cycles_per_pixel(cfg=DEFAULT, cycles=8) == 8
+    assert SpatialEnergy.cycles_per_pixel(cfg=DEFAULT, cycles=1) == 1
+    assert SpatialEnergy.memory_bits(cfg=DEFAULT, width=320) == 7_398_400
+    for cfg in CONFIGS.values():
+        for cyc in (1, 2, 3, 7, 60):
+            n, lanes, sq_lanes, sq_slots = gabor_plan(cfg, cyc)
+            assert n <= max(cyc, 1) or n == len(gabor_terms(cfg))
+            assert [t for la in lanes for t in la] == gabor_terms(cfg)
+            assert all(len(la) <= n for la in lanes) and sq_slots <= n
+
+
+# --- amaranth.sim ----------------------------------------------------------------------
+
+def _stall(kind: str, seed: int):
+    if kind == "none":
+        return lambda: False
+    if kind == "periodic":
+        k = [0]
+
+        def f():
+            k[0] += 1
+            return k[0] % 3 == 0
+        return f
+    rng = random.Random(seed)
+    return lambda: rng.random() < 0.3
+
+
+def run_amaranth(dut, re, im, *, stall="none", seed=0, drain=200):
+    from tauflow.sim.payload import Codec
+    cin = Codec(temporal_layout(dut._cfg))
+    beats = [cin.unpack(v) for v in cin.pack_columns(**columns(re, im))]
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    si, so = _stall(stall, seed), _stall(stall, seed + 1)
+    got = []
+    n_beats = len(beats)
+    t_in, t_out = [], []
+    cyc = [0]
+
+    async def source(ctx):
+        for b in beats:
+            while si():
+                await ctx.tick()
+            ctx.set(dut.i.valid, 1)
+            ctx.set(dut.i.payload, b)
+            await ctx.tick().until(dut.i.ready)
+            t_in.append(cyc[0])
+            ctx.set(dut.i.valid, 0)
+
+    async def sink(ctx):
+        while len(got) < n_beats:
+            ready = not so()
+            ctx.set(dut.o.ready, ready)
+            _, _, valid, p = await ctx.tick().sample(dut.o.valid, dut.o.payload)
+            cyc[0] += 1
+            assert cyc[0] < 400 * n_beats + 5000, "timeout"
+            if valid and ready:
+                got.append({"ex": [int(v) for v in p.ex], "ey": [int(v) for v in p.ey],
+                            "sof": int(p.sof), "eol": int(p.eol)})
+                t_out.append(cyc[0])
+        ctx.set(dut.o.ready, 1)
+        for _ in range(drain):
+            _, _, valid = await ctx.tick().sample(dut.o.valid)
+            assert not valid, "more output beats than input beats"
+
+    sim.add_testbench(source, background=True)
+    sim.add_testbench(sink)
+    sim.run()
+    out = {k: np.array([g[k] for g in got]) for k in ("ex", "ey", "sof", "eol")}
+    return out, cyc[0]
+
+
+@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("cycles", [1, 2, 5, 60])
+def test_spatial_amaranth_small(stall, cycles):
+    cfg = small_config()
+    h, w = 5, 6
+    re, im = random_temporal(cfg, 2, h, w, seed=cycles)
+    out, _ = run_amaranth(SpatialEnergy(cfg=cfg, width=w, height=h, cycles=cycles),
+                          re, im, stall=stall, seed=3)
+    check(out, re, im, cfg)
+
+
+def test_spatial_amaranth_frame_smaller_than_window():
+    cfg = small_config()          # 9 taps on a 3 x 4 frame: every output sees padding
+    re, im = random_temporal(cfg, 2, 3, 4, seed=8)
+    out, _ = run_amaranth(SpatialEnergy(cfg=cfg, width=4, height=3, cycles=3), re, im)
+    check(out, re, im, cfg)
+
+
+# --- cocotb + Verilator ----------------------------------------------------------------
+
+def run_cocotb(config, width, height, cycles, stall, re, im, *, seed=1):
+    cfg = CONFIGS[config]
+    dut = SpatialEnergy(cfg=cfg, width=width, height=height, cycles=cycles)
+    cyc = dut.cycles
+    res = runner.run_stream(dut, name=f"spatial-{config}-{width}x{height}-c{cycles}",
+                            layout_in=temporal_layout(cfg), layout_out=energy_layout(cfg),
+                            inputs=columns(re, im), stall_in=stall, stall_out=stall,
+                            seed=seed, scale=cyc,
+                            timeout_cycles=20 * cyc * (re[:, 0].size
+                                                       + 2 * cfg.ns * width) + 5000)
+    check(res.out, re, im, cfg)
+    return res, cyc
+
+
+# The full configuration: about a minute per run to elaborate and emit its Verilog (the
+# build hash), 7 CPU minutes to build it once.
+_SLOW = pytest.mark.slow
+SETS = [  # (config, width, height, cycles)
+    pytest.param("small", 12, 8, 60, id="small-12x8-c60"),
+    pytest.param("small", 16, 10, 4, id="small-16x10-c4"),
+    pytest.param("default", 6, 4, 58, id="default-6x4-c58", marks=_SLOW),
+]
+
+
+@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("config,width,height,cycles", SETS)
+def test_spatial_cocotb_random(config, width, height, cycles, stall):
+    cfg = CONFIGS[config]
+    re, im = random_temporal(cfg, 2, height, width, seed=11)
+    res, cyc = run_cocotb(config, width, height, cycles, stall, re, im)
+    if stall == "none":
+        r = cfg.ns // 2
+        n = re[:, 0].size
+        cpp = (int(res.cycles_out[-1]) - int(res.cycles_in[0]) + 1) / n
+        # cyc per pixel, plus the line windows' fill and drain: r lines per frame
+        bound = cyc * (1 + (r + 2) / height) + 50 / width
+        print(f"spatial {config} {width}x{height} cycles={cycles}: {cpp:.2f} cycles/pixel "
+              f"(bound {bound:.2f})")
+        assert cpp <= bound
+        if height > r and width > r:
+            h, w = height, width
+            t_in = res.cycles_in.reshape(-1, h, w)
+            t_out = res.cycles_out.reshape(-1, h, w)
+            lat = t_out[:, :h - r, :w - r] - t_in[:, r:, r:]
+            print(f"latency after input (y + r, x + r): {lat.min()} .. {lat.max()} cycles")
+
+
+@pytest.mark.parametrize("config,width,height,cycles", [SETS[0], SETS[1], SETS[2]])
+def test_spatial_cocotb_real(config, width, height, cycles):
+    cfg = CONFIGS[config]
+    re, im = real_temporal(cfg, 2, height, width)
+    run_cocotb(config, width, height, cycles, "random", re, im, seed=4)
+
+
+@pytest.mark.parametrize("config,cycles", [("small", 60), ("small", 1),
+                                           pytest.param("default", 58, marks=_SLOW)])
+def test_spatial_lint(config, cycles):
+    runner.lint(SpatialEnergy(cfg=CONFIGS[config], width=12, height=8, cycles=cycles),
+                name=f"spatial-{config}-c{cycles}")
