@@ -8,7 +8,7 @@ JOBS    ?= 2
 export PYTHONHASHSEED := 0
 
 .PHONY: all venv test regress eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
-        ablate sweep clean
+        ablate sweep stages clean
 
 all: eval
 
@@ -47,6 +47,9 @@ train: $(STAMP)
 
 calibrate: $(STAMP)
 	$(VENV)/bin/tauflow calibrate
+
+stages: $(STAMP)
+	$(PY) -m tauflow.rtl.stages
 
 sweep: $(STAMP)
 	$(VENV)/bin/tauflow fixed sweep --out build/fixed

@@ -1,0 +1,94 @@
+"""Cycles per pixel, latency, multipliers and memory of each RTL stage: ``make stages``.
+
+``python -m tauflow.rtl.stages`` prints, for the default build
+(sized for 320x240 at 30 fps at 150 MHz: at most 65 cycles per pixel) and for the fast
+build (640x480 at 60 fps at 200 MHz: at most 10.8), each stage's steady-state cycles per
+pixel (per-frame line-window fill and drain excluded; the stage docstrings give them),
+its latency in cycles where it is a constant, and its multipliers and memory bits.
+The numbers come from the stages' own schedule functions, which the tests check
+against simulation.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from tauflow.model.config import DEFAULT, Config
+
+from .dog import DoG
+from .frame_history import FrameHistory
+from .smooth import Smooth
+from .spatial_energy import SpatialEnergy
+from .temporal_gabor import TemporalGabor
+from .ttc_lut import TtcLut
+
+__all__ = ["table", "main"]
+
+#: Build settings: stage parameter per build.
+BUILDS = {
+    "default": {"dog_mults": 1, "temporal_mults": 2, "spatial_cycles": 58,
+                "feature_cycles": 60, "walkers": 1},
+    "fast": {"dog_mults": 25, "temporal_mults": 128, "spatial_cycles": 8,
+             "feature_cycles": 8, "walkers": 2},
+}
+
+
+def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
+    from tauflow.model.nodemem import memory_depth, node_word_bits
+
+    from .features import Features
+
+    b = BUILDS[build]
+    d = cfg.max_depth
+    fcyc = 4 * d + 5 if b["walkers"] == 1 else 2 * d + 3
+    tg = TemporalGabor(cfg=cfg, width=width, height=height, mults=b["temporal_mults"])
+    ft = Features(cfg=cfg, cycles=b["feature_cycles"])
+    return [
+        {"stage": "DoG", "setting": f"mults={b['dog_mults']}",
+         "cycles": DoG.cycles_per_pixel(cfg=cfg, mults=b["dog_mults"]),
+         "latency": f"{DoG.min_latency(mults=b['dog_mults'])} after pixel (y+r, x+r)",
+         "mults": 2 * b["dog_mults"], "bits": (cfg.dog_size - 1) * width * cfg.fx.pixel.width},
+        {"stage": "frame history + temporal Gabor", "setting": f"mults={b['temporal_mults']}",
+         "cycles": tg.cycles, "latency": str(tg.latency), "mults": tg.multipliers,
+         "bits": FrameHistory.memory_bits(cfg=cfg, width=width, height=height)},
+        {"stage": "spatial energies (both channels)", "setting": f"cycles={b['spatial_cycles']}",
+         "cycles": SpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=b["spatial_cycles"]),
+         "latency": "data-dependent (line windows)",
+         "mults": SpatialEnergy.multipliers_of(cfg=cfg, cycles=b["spatial_cycles"]),
+         "bits": SpatialEnergy.memory_bits(cfg=cfg, width=width)},
+        {"stage": "features (log2)", "setting": f"cycles={b['feature_cycles']}",
+         "cycles": ft.cycles, "latency": str(ft.latency), "mults": 0,
+         "bits": 5 * (1 << cfg.fx.log_mantissa) * cfg.fx.log_frac},
+        {"stage": "forest (20 tree engines)", "setting": f"walkers={b['walkers']}",
+         "cycles": fcyc, "latency": f"{fcyc + 1} (worst case)", "mults": 0,
+         "bits": cfg.n_trees * memory_depth(cfg) * node_word_bits(cfg)},
+        {"stage": "divergence", "setting": "", "cycles": 1, "latency": "4 after pixel (y+1, x+1)",
+         "mults": 0, "bits": 2 * width * (cfg.fx.flow.width + 1)},
+        {"stage": "smoothing (NS x NS)", "setting": "", "cycles": 1,
+         "latency": f"{Smooth.min_latency(cfg)} after pixel (y+r, x+r)", "mults": 1,
+         "bits": None},
+        {"stage": "TTC table", "setting": "", "cycles": 1, "latency": str(TtcLut.latency(cfg)),
+         "mults": 0, "bits": 0},
+    ]
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tauflow.rtl.stages", description=__doc__)
+    p.parse_args(argv)
+    for build, (width, height), budget in (("default", (320, 240), 65),
+                                           ("fast", (640, 480), 10.8)):
+        rows = table(DEFAULT, width, height, build)
+        worst = max(r["cycles"] for r in rows)
+        print(f"{build} build ({width}x{height}; budget {budget} cycles/pixel): "
+              f"slowest stage {worst} cycles/pixel -> "
+              f"{'meets' if worst <= budget else 'MISSES'} the budget")
+        print(f"  {'stage':<34} {'setting':<12} {'cyc/px':>6} {'mults':>6} {'mem bits':>10}  latency")
+        for r in rows:
+            bits = "" if r["bits"] is None else f"{r['bits']:,}"
+            print(f"  {r['stage']:<34} {r['setting']:<12} {r['cycles']:>6} {r['mults']:>6} "
+                  f"{bits:>10}  {r['latency']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
