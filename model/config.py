@@ -113,14 +113,18 @@ class Formats:
     #: Real and imaginary parts of each complex spatial Gabor output.
     spatial: Fmt = Fmt(18, 10)
     #: Fractional bits of log2 in the normalised and opponent features, and the
-    #: mantissa bits the leading-one detector's table looks up.
-    log_frac: int = 12
-    log_mantissa: int = 10
+    #: mantissa bits the leading-one detector's table looks up (6 and 6: the width
+    #: sweep's narrowest tested setting, no measurable loss against 12 and 10).
+    log_frac: int = 6
+    log_mantissa: int = 6
     #: Right shift from an energy to the raw-feature word (``feature == "raw"``).
     raw_shift: int = 13
-    #: The forest's feature word, also the node threshold (the paper's 24 bits).
-    feature: Fmt = Fmt(24, 12)
-    #: Leaf value and flow, pixels/frame (the paper's 12-bit leaf).
+    #: Width of the forest's feature word, also the node threshold (the paper's 24
+    #: bits); its fractional bits are ``log_frac`` (:attr:`feature`).
+    feature_bits: int = 24
+    #: Leaf value and flow, pixels/frame (the paper's 12-bit leaf).  The sweep found
+    #: sQ4.5 within 2% too; not adopted yet: the RTL smoothing stage mis-sizes a word
+    #: at that width (its bench fails), to be fixed first.
     leaf: Fmt = Fmt(12, 7)
     flow: Fmt = Fmt(12, 7)
     #: Node memory fields: feature index and child address widths (the paper's 8 and 12).
@@ -135,6 +139,12 @@ class Formats:
     #: Smoothed divergence, 1/frame: what the TTC table compares.
     div: Fmt = Fmt(24, 18)
     ttc_code_bits: int = 6
+
+    @property
+    def feature(self) -> Fmt:
+        """The feature word: ``feature_bits`` wide, ``log_frac`` fractional bits (the
+        raw-energy feature, ``E >> raw_shift``, uses the same word as an integer)."""
+        return Fmt(self.feature_bits, self.log_frac)
 
     def replace(self, **changes) -> "Formats":
         return dataclasses.replace(self, **changes)

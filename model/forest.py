@@ -119,7 +119,9 @@ class Forest:
             path, format=FORMAT, version=VERSION,
             feature=self.feature, threshold=self.threshold, left=self.left,
             right=self.right, value=self.value, n_nodes=self.n_nodes,
-            config=json.dumps(self.config.describe(), sort_keys=True),
+            # Formats belong to the build, not to the forest: not stored.
+            config=json.dumps({k: v for k, v in self.config.describe().items() if k != "fx"},
+                              sort_keys=True),
             meta=json.dumps(self.meta, sort_keys=True),
         )
 
@@ -132,7 +134,9 @@ class Forest:
                 if int(z["version"]) != VERSION:
                     raise ForestError(f"{path}: forest format version {int(z['version'])}, "
                                       f"this tauflow reads version {VERSION}")
-                cfg = Config.from_dict(json.loads(str(z["config"])))
+                stored = json.loads(str(z["config"]))
+                stored.pop("fx", None)  # formats are the build's (older files kept them)
+                cfg = Config.from_dict(stored)
                 f = cls(z["feature"], z["threshold"], z["left"], z["right"], z["value"],
                         z["n_nodes"], cfg, json.loads(str(z["meta"])))
         except (OSError, KeyError, ValueError) as e:

@@ -45,6 +45,8 @@ VARIANTS = {
     "leaf/flow 10 bit (sQ4.5)": _flow(10, 5),
     "shift-add average: paper's 3 terms": {"avg_max_error": 0.02},
     "divergence sQ5.14": {"div": Fmt(20, 14)},
+    "log2 6/6 + leaf/flow 10 bit together": {"log_frac": 6, "log_mantissa": 6,
+                                             **_flow(10, 5)},
 }
 
 

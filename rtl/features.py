@@ -92,7 +92,7 @@ class Features(wiring.Component):
         Energies ``ex``, ``ey`` (``energy_format``, unsigned Q16.20), framing.
     o : Out(stream.Signature(forest_in_layout(cfg)))
         ``feat_x`` (``inputs(ex, ey)``), ``feat_y`` (``inputs(ey, ex)``) in
-        ``cfg.fx.feature`` (signed Q11.12), ``ok_x``, ``ok_y`` (the energy-valid bits),
+        ``cfg.fx.feature`` (signed Q17.6 by default), ``ok_x``, ``ok_y`` (the energy-valid bits),
         the input's ``sof`` / ``eol``.  Latency: :attr:`latency` cycles from the input
         transfer to ``o.valid``.
     """

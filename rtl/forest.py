@@ -90,7 +90,7 @@ class Forest(wiring.Component):
     -------
     i : In(stream.Signature(forest_in_layout(cfg)))
         ``feat_x``, ``feat_y``: ``cfg.n_inputs`` feature codes of each channel
-        (``cfg.fx.feature``, signed Q11.12 by default); ``ok_x``, ``ok_y``, ``sof``,
+        (``cfg.fx.feature``, signed Q17.6 by default); ``ok_x``, ``ok_y``, ``sof``,
         ``eol`` passed through.
     o : Out(stream.Signature(flow_layout(cfg)))
         ``vx``, ``vy``: flow codes (``cfg.fx.flow``, signed Q4.7 pixels/frame by

@@ -49,7 +49,7 @@ class TreeEngine(wiring.Component):
     Members
     -------
     features : In(features_layout(cfg)).array(walkers)
-        Feature codes of each walk (``cfg.fx.feature``, e.g. signed Q11.12), read in the
+        Feature codes of each walk (``cfg.fx.feature``, e.g. signed Q17.6), read in the
         compare cycles: hold them stable while ``busy``.
     start : In(1).array(walkers)
         Begin a walk at the root (node 0) in this cycle (a start while busy restarts
