@@ -54,7 +54,7 @@ from .energy import conv_matrix
 from .fixedpoint import (bits_for, csd_reciprocal, csd_value, log2_fixed, log2_table,
                          quantize, quantize_symmetric, round_shift, saturate, shift_add, to_int)
 from .nodemem import QuantForest
-from .pipeline import FrameResult, calibration_of
+from .pipeline import FrameResult, calibration_of, inside_mask
 
 __all__ = ["FixedModel", "Taps", "taps", "shifts", "energy_format", "energy_threshold_code",
            "average_terms", "recip_table", "ttc_boundaries", "ttc_codes", "ttc_from_code",
@@ -502,19 +502,11 @@ class FixedModel:
         v = saturate(shift_add(leaves.sum(axis=0), self._terms), self.cfg.fx.flow)
         return v.reshape(total.shape), total >= self._thr
 
-    def _inside(self, shape, rows, cols):
-        h, w = shape
-        m = self.cfg.margin
-        rows = np.arange(h) if rows is None else np.asarray(rows)
-        cols = np.arange(w) if cols is None else np.asarray(cols)
-        return (((rows >= m) & (rows < h - m))[:, None]
-                & ((cols >= m) & (cols < w - m))[None, :])
-
     def flow_codes(self, dogs, rows=None, cols=None):
         ex, ey = self.energies(dogs, rows, cols)
         vx, ok_x = self.speed_codes(ex, ey)
         vy, ok_y = self.speed_codes(ey, ex)
-        inside = self._inside(dogs.shape[-2:], rows, cols)
+        inside = inside_mask(self.cfg, dogs.shape[-2:], rows, cols)
         return vx, vy, ok_x & inside, ok_y & inside
 
     def flow_from_dogs(self, dogs, rows=None, cols=None):

@@ -20,6 +20,17 @@ from .forest import Forest
 __all__ = ["FloatModel", "FrameResult", "voting_weights", "vote"]
 
 
+def inside_mask(cfg: Config, shape, rows=None, cols=None) -> np.ndarray:
+    """True at the chosen pixels at least ``cfg.margin`` from the frame edge (flow
+    nearer the edge sees the filters' zero padding and is invalid)."""
+    h, w = shape
+    m = cfg.margin
+    rows = np.arange(h) if rows is None else np.asarray(rows)
+    cols = np.arange(w) if cols is None else np.asarray(cols)
+    return (((rows >= m) & (rows < h - m))[:, None]
+            & ((cols >= m) & (cols < w - m))[None, :])
+
+
 def calibration_of(forest, cfg: Config):
     """The TTC calibration stored with ``forest`` when ``cfg`` asks for it, else None."""
     from .calibrate import Calibration
@@ -122,19 +133,11 @@ class FloatModel:
             v = self.forest.predict(feats.reshape(-1, feats.shape[-1]))
         return v.reshape(shape), total >= self.cfg.energy_threshold
 
-    def _inside(self, shape, rows, cols):
-        h, w = shape
-        m = self.cfg.margin
-        rows = np.arange(h) if rows is None else np.asarray(rows)
-        cols = np.arange(w) if cols is None else np.asarray(cols)
-        return (((rows >= m) & (rows < h - m))[:, None]
-                & ((cols >= m) & (cols < w - m))[None, :])
-
     def flow_from_dogs(self, dogs, rows=None, cols=None):
         ex, ey = self.energies(dogs, rows, cols)
         vx, ok_x = self.speed(ex, ey)
         vy, ok_y = self.speed(ey, ex)
-        inside = self._inside(dogs.shape[-2:], rows, cols)
+        inside = inside_mask(self.cfg, dogs.shape[-2:], rows, cols)
         return vx, vy, ok_x & inside, ok_y & inside
 
     def flow_window(self, frames: np.ndarray, rows=None, cols=None):
