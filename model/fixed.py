@@ -42,7 +42,6 @@ register) and hence below ``2**53`` (exact in float64).
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -54,7 +53,7 @@ from .energy import conv_matrix
 from .fixedpoint import (bits_for, csd_reciprocal, csd_value, log2_fixed, log2_table,
                          quantize, quantize_symmetric, round_shift, saturate, shift_add, to_int)
 from .nodemem import QuantForest
-from .pipeline import FrameResult, calibration_of, inside_mask
+from .pipeline import FloatModel, FrameResult, calibration_of, inside_mask
 
 __all__ = ["FixedModel", "Taps", "taps", "shifts", "energy_format", "energy_threshold_code",
            "average_terms", "recip_table", "ttc_boundaries", "ttc_codes", "ttc_from_code",
@@ -535,12 +534,7 @@ class FixedModel:
         return self.from_codes(index, to_int(np.asarray(vx) * scale),
                                to_int(np.asarray(vy) * scale), valid_x, valid_y)
 
-    def run(self, frames, progress=None, every: int = 1):
-        window = deque(maxlen=self.cfg.nt)
-        for k, f in enumerate(frames):
-            window.append(self.dog(f))
-            if len(window) == self.cfg.nt and (k - self.cfg.nt + 1) % every == 0:
-                res = self.from_codes(k, *self.flow_codes(np.stack(window)))
-                if progress is not None:
-                    progress(k)
-                yield res
+    def window_result(self, index: int, dogs: np.ndarray) -> FrameResult:
+        return self.from_codes(index, *self.flow_codes(dogs))
+
+    run = FloatModel.run

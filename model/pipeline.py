@@ -154,6 +154,10 @@ class FloatModel:
         t = ttc.ttc_seconds(div_s, valid, self.cfg, self.cal)
         return FrameResult(index, vx, vy, valid_x, valid_y, div, ok, div_s, valid, t)
 
+    def window_result(self, index: int, dogs: np.ndarray) -> FrameResult:
+        """The :class:`FrameResult` of a full window of DoG frames."""
+        return self.from_flow(index, *self.flow_from_dogs(dogs))
+
     def run(self, frames, progress=None, every: int = 1):
         """Yield a :class:`FrameResult` for each frame from the ``nt``-th on (every
         ``every``-th of them only, when set)."""
@@ -161,7 +165,7 @@ class FloatModel:
         for k, f in enumerate(frames):
             window.append(self.dog(f))
             if len(window) == self.cfg.nt and (k - self.cfg.nt + 1) % every == 0:
-                res = self.from_flow(k, *self.flow_from_dogs(np.stack(window)))
+                res = self.window_result(k, np.stack(window))
                 if progress is not None:
                     progress(k)
                 yield res
