@@ -129,7 +129,17 @@ def temporal_layout(cfg) -> data.StructLayout:
     return framed({"re": t, "im": t, "full": 1})
 
 
-__all__ += ["temporal_layout"]
+def history_layout(cfg) -> data.StructLayout:
+    """A pixel's ``cfg.nt``-frame window of DoG codes (``cfg.fx.dog``), ``win[0]`` the
+    oldest frame, ``win[nt - 1]`` the pixel's own (newest) frame, and ``full``: all
+    ``nt`` words are of input frames (``nt - 1`` frames were taken before this one).
+    The output of a frame store (:class:`~tauflow.rtl.frame_history.FrameHistory`'s
+    on-chip banks or the external-memory :mod:`~tauflow.rtl.ddr_history`), the input of
+    :class:`~tauflow.rtl.temporal_gabor.TemporalGabor` built with ``history="external"``."""
+    return framed({"win": data.ArrayLayout(shape_of(cfg.fx.dog), cfg.nt), "full": 1})
+
+
+__all__ += ["temporal_layout", "history_layout"]
 
 
 # --- spatial energy, features (spatial_energy.py, features.py) --------------------------
