@@ -14,7 +14,7 @@ from tauflow.model.fixedpoint import bits_for
 
 from .arith import delay, saturate, sum_tree
 from .frame_history import FrameHistory
-from .layouts import dog_layout, temporal_layout
+from .layouts import dog_layout, history_layout, temporal_layout
 
 __all__ = ["TemporalGabor", "temporal_terms", "temporal_schedule"]
 
@@ -89,8 +89,10 @@ class TemporalGabor(wiring.Component):
     products in parallel).  The whole datapath holds while the output beat waits
     (``o.valid & ~o.ready``); the input takes at most one beat every ``cycles`` cycles.
 
-    Memory: :meth:`FrameHistory.memory_bits`, ``(nt - 1) * width * height * 12`` bits:
-    12 902 400 bits at the default configuration and 320 x 240.
+    Memory: with ``history="onchip"``, :meth:`FrameHistory.memory_bits`,
+    ``(nt - 1) * width * height * 12`` bits: 12 902 400 bits at the default
+    configuration and 320 x 240.  With ``history="external"`` none: the windows come in
+    on ``i`` from a frame store outside (:class:`~.ddr_history.DdrHistory`).
 
     Parameters
     ----------
@@ -99,12 +101,16 @@ class TemporalGabor(wiring.Component):
         Frame size.
     mults : int
         Multipliers in the bank (clamped to the number of products).
+    history : "onchip" or "external"
+        Where the frame history lives (build-time).
 
     Attributes
     ----------
-    i : In(stream.Signature(dog_layout(cfg)))
-        DoG codes (``cfg.fx.dog``, signed Q7.4 at the default formats), one per pixel
-        in raster order, with ``sof`` / ``eol``.
+    i : In(stream.Signature(dog_layout(cfg))) or In(stream.Signature(history_layout(cfg)))
+        ``history="onchip"``: DoG codes (``cfg.fx.dog``, signed Q7.4 at the default
+        formats), one per pixel in raster order, with ``sof`` / ``eol``.
+        ``history="external"``: each pixel's ``nt``-frame window and ``full`` bit
+        (:func:`~.layouts.history_layout`) instead; the output ``full`` is the input's.
     o : Out(stream.Signature(temporal_layout(cfg)))
         Per input beat, in order: ``re[f]``, ``im[f]`` (``cfg.fx.temporal``, signed Q7.8)
         of the window ending at that beat, ``full`` (``nt`` frames have been taken since
@@ -112,12 +118,17 @@ class TemporalGabor(wiring.Component):
         beat's ``sof`` / ``eol``.
     """
 
-    def __init__(self, *, cfg: Config, width: int, height: int, mults: int = 2):
+    def __init__(self, *, cfg: Config, width: int, height: int, mults: int = 2,
+                 history: str = "onchip"):
+        if history not in ("onchip", "external"):
+            raise ValueError(f"history must be 'onchip' or 'external', got {history!r}")
         self._cfg, self._width, self._height = cfg, width, height
+        self._history = history
         self._cycles, self._lanes = temporal_schedule(cfg, mults)
         self._shift = fixed.shifts(cfg)["temporal"]
+        layout_in = dog_layout(cfg) if history == "onchip" else history_layout(cfg)
         super().__init__({
-            "i": In(stream.Signature(dog_layout(cfg))),
+            "i": In(stream.Signature(layout_in)),
             "o": Out(stream.Signature(temporal_layout(cfg))),
         })
 
@@ -207,9 +218,23 @@ class TemporalGabor(wiring.Component):
             m.d.comb += self.i.ready.eq(en)
         m.d.comb += take.eq(self.i.valid & self.i.ready)
 
-        m.submodules.history = hist = FrameHistory(cfg=cfg, width=self._width,
-                                                   height=self._height)
-        m.d.comb += [hist.en.eq(en), hist.take.eq(take), hist.word.eq(self.i.payload.dog)]
+        if self._history == "onchip":
+            m.submodules.history = hist = FrameHistory(cfg=cfg, width=self._width,
+                                                       height=self._height)
+            m.d.comb += [hist.en.eq(en), hist.take.eq(take),
+                         hist.word.eq(self.i.payload.dog)]
+            win, hist_valid, hist_full = hist.window, hist.valid, hist.full
+        else:
+            # The window arrives with the beat: two registers give it FrameHistory's
+            # timing (shown 2 advancing cycles after the take, held until 2 after the next).
+            win1 = Signal.like(self.i.payload.win, name="win1")
+            full1, v1 = Signal(name="xfull1"), Signal(name="xv1")
+            with dp.If(take):
+                dp.d.sync += [win1.eq(self.i.payload.win), full1.eq(self.i.payload.full)]
+            dp.d.sync += v1.eq(take)
+            win = Signal.like(win1, name="win2")
+            hist_valid, hist_full = Signal(name="xv2"), Signal(name="xfull2")
+            dp.d.sync += [win.eq(win1), hist_valid.eq(v1), hist_full.eq(full1)]
 
         # Framing, loaded with the pixel and carried along with the history's latency.
         sof1, eol1 = Signal(), Signal()
@@ -218,7 +243,6 @@ class TemporalGabor(wiring.Component):
         sof2, eol2 = delay(dp, sof1, 1, name="sof2"), delay(dp, eol1, 1, name="eol2")
 
         # Stage 3: centre word, pair sums, pair differences.
-        win = hist.window
         ops = [Signal(op_shape, name="centre")]
         ops += [Signal(op_shape, name=f"psum{u}") for u in range(1, c + 1)]
         ops += [Signal(op_shape, name=f"pdif{u}") for u in range(1, c + 1)]
@@ -226,8 +250,8 @@ class TemporalGabor(wiring.Component):
         for u in range(1, c + 1):
             dp.d.sync += [ops[u].eq(win[c + u] + win[c - u]),
                           ops[c + u].eq(win[c - u] - win[c + u])]
-        v3 = delay(dp, hist.valid, 1, name="v3")
-        full3 = delay(dp, hist.full, 1, name="full3")
+        v3 = delay(dp, hist_valid, 1, name="v3")
+        full3 = delay(dp, hist_full, 1, name="full3")
         sof3, eol3 = delay(dp, sof2, 1, name="sof3"), delay(dp, eol2, 1, name="eol3")
 
         # Multiplier slot sequencer: slot 0 in the cycle the operands of a pixel appear,

@@ -106,12 +106,28 @@ def _stall(kind: str, seed: int):
     return lambda: rng.random() < 0.3
 
 
-def run_amaranth(dut, dogs, *, stall_in="none", stall_out="none", seed=0, drain=100):
-    """Stream ``dogs`` (frames, H, W) through ``dut``; returns the output beats as
-    dicts ``re``, ``im`` (lists), ``full``, ``sof``, ``eol``."""
+def windows(dogs, nt: int):
+    """History-stream beats of ``dogs``: each pixel's ``nt``-frame window (zeros before
+    the first frame) and ``full``."""
     n, h, w = dogs.shape
-    beats = [{"dog": int(dogs[f, y, x]), "sof": int(y == 0 and x == 0),
-              "eol": int(x == w - 1)} for f in range(n) for y in range(h) for x in range(w)]
+    pad = np.concatenate([np.zeros((nt - 1, h, w), np.int64), dogs])
+    return [{"win": [int(v) for v in pad[f:f + nt, y, x]], "full": int(f >= nt - 1),
+             "sof": int(y == 0 and x == 0), "eol": int(x == w - 1)}
+            for f in range(n) for y in range(h) for x in range(w)]
+
+
+def run_amaranth(dut, dogs, *, stall_in="none", stall_out="none", seed=0, drain=100,
+                 external=False):
+    """Stream ``dogs`` (frames, H, W) through ``dut`` (as history windows when
+    ``external``); returns the output beats as dicts ``re``, ``im`` (lists), ``full``,
+    ``sof``, ``eol``."""
+    n, h, w = dogs.shape
+    if external:
+        beats = windows(dogs, dut._cfg.nt)
+    else:
+        beats = [{"dog": int(dogs[f, y, x]), "sof": int(y == 0 and x == 0),
+                  "eol": int(x == w - 1)}
+                 for f in range(n) for y in range(h) for x in range(w)]
     sim = Simulator(dut)
     sim.add_clock(1e-8)
     si, so = _stall(stall_in, seed), _stall(stall_out, seed + 1)
@@ -165,6 +181,23 @@ def check(got, dogs, cfg):
         if g != want:
             bad.append((f, y, x, g, want))
     assert not bad, f"{len(bad)} of {len(got)} beats differ; first {bad[0]}"
+
+
+@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("config", ["small", "default"])
+def test_external_history_amaranth(config, stall):
+    """``history="external"``: the same codes from windows given on the input (the
+    frame store outside the stage, as with the DDR option)."""
+    cfg = CONFIGS[config]
+    dogs = random_dogs(cfg, cfg.nt + 2, 3, 4, seed=5)
+    dut = TemporalGabor(cfg=cfg, width=4, height=3, history="external")
+    check(run_amaranth(dut, dogs, stall_in=stall, stall_out=stall, seed=2, external=True),
+          dogs, cfg)
+
+
+def test_history_option_checked():
+    with pytest.raises(ValueError, match="history must be"):
+        TemporalGabor(cfg=small_config(), width=4, height=3, history="ddr")
 
 
 @pytest.mark.parametrize("config", ["small", "default"])
