@@ -55,7 +55,7 @@ from .fixedpoint import (bits_for, csd_reciprocal, csd_value, log2_fixed, log2_t
 from .nodemem import QuantForest
 from .pipeline import FloatModel, FrameResult, calibration_of, inside_mask
 
-__all__ = ["FixedModel", "Taps", "taps", "shifts", "energy_format", "energy_threshold_code",
+__all__ = ["FixedModel", "downsample", "downsample_shift", "Taps", "taps", "shifts", "energy_format", "energy_threshold_code",
            "average_terms", "recip_table", "ttc_boundaries", "ttc_codes", "ttc_from_code",
            "NO_COLLISION", "INVALID", "bounds", "op_counts"]
 
@@ -185,6 +185,29 @@ def ttc_from_code(code: np.ndarray, cfg: Config) -> np.ndarray:
 
 
 # --- the stages ------------------------------------------------------------------------
+
+def downsample_shift(factor: int) -> tuple[int, int]:
+    """``(shift, rounding constant)`` of the ``factor`` x ``factor`` block mean."""
+    s = 2 * (factor.bit_length() - 1)
+    if factor < 1 or 1 << (s // 2) != factor:
+        raise ValueError(f"downsampling factor must be a power of 2, got {factor}")
+    return s, (1 << s) >> 1
+
+
+def downsample(frames: np.ndarray, factor: int) -> np.ndarray:
+    """Mean of each ``factor`` x ``factor`` block of 8-bit pixels (``..., H, W``), round
+    half up: the core's optional front stage (the paper's Section 4), so that a larger
+    camera runs through a core built for the smaller frame."""
+    frames = np.asarray(frames)
+    if factor == 1:
+        return frames
+    s, rnd = downsample_shift(factor)
+    *lead, h, w = frames.shape
+    if h % factor or w % factor:
+        raise ValueError(f"frame {w}x{h} is not a multiple of the downsampling factor {factor}")
+    blocks = frames.astype(np.int64).reshape(*lead, h // factor, factor, w // factor, factor)
+    return ((blocks.sum(axis=(-3, -1)) + rnd) >> s).astype(frames.dtype)
+
 
 def _rows_filter(taps_: np.ndarray, x: np.ndarray, rows=None) -> np.ndarray:
     """Exact integer ``sum_k taps[k] x[n - k]`` along axis -2 at ``rows``."""

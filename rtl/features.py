@@ -95,6 +95,9 @@ class Features(wiring.Component):
         ``cfg.fx.feature`` (signed Q17.6 by default), ``ok_x``, ``ok_y`` (the energy-valid bits),
         the input's ``sof`` / ``eol``.  Latency: :attr:`latency` cycles from the input
         transfer to ``o.valid``.
+    threshold : In(energy_sum_format(cfg)), init ``fixed.energy_threshold_code(cfg)``
+        Energy threshold (unsigned, the totals' format): ``ok`` is ``total >= threshold``.
+        A run-time setting; hold it steady while a frame streams.
     """
 
     def __init__(self, *, cfg: Config, cycles: int = 60):
@@ -103,7 +106,13 @@ class Features(wiring.Component):
         super().__init__({
             "i": In(stream.Signature(energy_layout(cfg))),
             "o": Out(stream.Signature(forest_in_layout(cfg))),
+            "threshold": In(self.threshold_shape(cfg), init=fixed.energy_threshold_code(cfg)),
         })
+
+    @staticmethod
+    def threshold_shape(cfg: Config):
+        """Shape of the energy threshold: :func:`~tauflow.model.fixed.energy_sum_format`."""
+        return shape_of(fixed.energy_sum_format(cfg))
 
     @property
     def cycles(self) -> int:
@@ -227,7 +236,7 @@ class Features(wiring.Component):
 
         # Totals: partial sums complete 2 cycles after the last slot.
         levels = self.levels
-        thr = fixed.energy_threshold_code(cfg)
+        thr = self.threshold
         ltot, oks = [], []
         for ch in range(2):
             tot, lv = sum_tree(dp, partial[ch], name=f"total{ch}")

@@ -158,3 +158,20 @@ def energy_layout(cfg) -> data.StructLayout:
 
 
 __all__ += ["energies_shape", "energy_layout"]
+
+
+# --- the core (core.py) -------------------------------------------------------------------
+
+def result_layout(cfg, debug: bool = False) -> data.StructLayout:
+    """One result per input pixel: the TTC code (:func:`ttc_layout`), ``valid`` (the code
+    is a table index or NO_COLLISION and the frame's window is whole and well formed);
+    with ``debug`` also the pixel's ``vx``, ``vy`` (``cfg.fx.flow``) and smoothed
+    divergence ``div_s`` (``cfg.fx.div``)."""
+    fields = {"ttc": unsigned(cfg.fx.ttc_code_bits), "valid": 1}
+    if debug:
+        fields |= {"vx": shape_of(cfg.fx.flow), "vy": shape_of(cfg.fx.flow),
+                   "div_s": shape_of(cfg.fx.div)}
+    return framed(fields)
+
+
+__all__ += ["result_layout"]

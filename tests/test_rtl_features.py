@@ -208,7 +208,8 @@ def run_cocotb(config, cycles, stall, e, *, seed=1):
     res = runner.run_stream(dut, name=f"features-{config}-c{cycles}",
                             layout_in=energy_layout(cfg), layout_out=forest_in_layout(cfg),
                             inputs=columns(e), stall_in=stall, stall_out=stall, seed=seed,
-                            scale=dut.cycles)
+                            scale=dut.cycles,
+                            const={"threshold": fixed.energy_threshold_code(cfg)})
     check(res.out, e, cfg)
     return res, dut.cycles
 

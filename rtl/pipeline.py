@@ -1,0 +1,282 @@
+"""The whole TTC pipeline as one stream stage: camera pixels in, a TTC code per pixel out."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from amaranth.hdl import Cat, Module, Mux, Signal, unsigned
+from amaranth.lib import fifo, stream, wiring
+from amaranth.lib.wiring import In, Out
+from amaranth.utils import ceil_log2
+
+from tauflow.model import fixed
+from tauflow.model.config import Config
+from tauflow.model.nodemem import QuantForest, node_word_bits
+
+from .divergence import Divergence
+from .dog import DoG
+from .downsample import Downsample
+from .features import Features
+from .forest import Forest
+from .framer import FrameError, Framer
+from .layouts import flow_layout, pixel_layout, result_layout
+from .smooth import Smooth
+from .spatial_energy import SpatialEnergy
+from .temporal_gabor import TemporalGabor
+from .ttc_lut import TtcLut
+from .tree_engine import node_depth
+
+__all__ = ["Build", "BUILDS", "Pipeline"]
+
+
+@dataclass(frozen=True)
+class Build:
+    """Build-time settings of the core: its parallelism and options.
+
+    ``dog_mults``, ``temporal_mults``: multipliers of the DoG and temporal filter banks;
+    ``spatial_cycles``, ``feature_cycles``: cycles per pixel asked of the spatial and
+    feature stages (they size their banks); ``walkers``: forest walks per tree at once;
+    ``frame_store``: ``"onchip"`` (block RAM) or ``"ddr"`` (AXI4 master);
+    ``downsample``: 1, 2 or 4 (camera frames that much larger than the core's);
+    ``debug``: results carry ``vx``, ``vy``, ``div_s`` too; ``clock_mhz``: the clock the
+    constraints target.
+    """
+
+    name: str = "default"
+    dog_mults: int = 1
+    temporal_mults: int = 2
+    spatial_cycles: int = 58
+    feature_cycles: int = 60
+    walkers: int = 1
+    frame_store: str = "onchip"
+    downsample: int = 1
+    debug: bool = False
+    clock_mhz: float = 150.0
+
+    def replace(self, **changes) -> "Build":
+        import dataclasses
+        return dataclasses.replace(self, **changes)
+
+
+#: The named builds: ``default`` for 320 x 240 at 30 fps at 150 MHz (at most 65 cycles
+#: per pixel), ``fast`` for 640 x 480 at 60 fps at 200 MHz (at most 10.8).
+BUILDS = {
+    "default": Build(),
+    "fast": Build(name="fast", dog_mults=25, temporal_mults=128, spatial_cycles=8,
+                  feature_cycles=8, walkers=2, clock_mhz=200.0),
+}
+
+
+class Pipeline(wiring.Component):
+    """Camera pixels in, one result per pixel out, bit for bit the fixed-point model.
+
+    :class:`~.framer.Framer` (every frame made ``width * factor`` x ``height * factor``)
+    -> :class:`~.downsample.Downsample` (``factor``) -> :class:`~.dog.DoG` -> frame
+    history and :class:`~.temporal_gabor.TemporalGabor` -> :class:`~.spatial_energy.SpatialEnergy`
+    -> :class:`~.features.Features` -> :class:`~.forest.Forest` -> border mask ->
+    :class:`~.divergence.Divergence` -> :class:`~.smooth.Smooth` -> :class:`~.ttc_lut.TtcLut`.
+    The border mask clears the validity of flow within ``cfg.margin`` of the frame edge
+    (:func:`tauflow.model.pipeline.inside_mask`).
+
+    Result ``k`` of frame ``n`` is the model's result (``FixedModel.run``) for the window
+    of frames ``n - nt + 1 .. n`` at pixel ``k``.  Frames ``0 .. nt - 2`` after reset have
+    no whole window: their results are ``INVALID`` with ``valid`` low.  So are the
+    results of every frame whose window holds a malformed input frame: when the framer
+    finds input frame ``n`` malformed, every result that leaves from the next cycle on
+    is invalid until output frame ``n + nt - 1`` has ended.  (The pipeline is causal, so
+    results that left earlier never saw the malformed pixels.)
+
+    Cycles per pixel: the slowest stage's (``Build``); see ``make stages``.
+
+    Parameters
+    ----------
+    cfg : Config
+    qforest : QuantForest
+        The forest in the node memories at configuration.
+    cal : Calibration or None
+        TTC calibration (moves the table's boundaries).
+    width, height : int
+        The core's frame size (after downsampling).
+    build : Build
+
+    Attributes
+    ----------
+    i : In(stream.Signature(pixel_layout(cfg)))
+        Camera pixels with the camera's ``sof`` / ``eol``.
+    o : Out(stream.Signature(result_layout(cfg, build.debug)))
+        One result per pixel of the core's frame, raster order, framing regenerated.
+    threshold : In(Features.threshold_shape(cfg))
+        Energy threshold code (run time).
+    wr_tree, wr_addr, wr_data, wr_en : In
+        Node memory write port (:class:`~.forest.Forest`).
+    frame_error : Out(FrameError)
+        The framer's report, one cycle per malformation.
+    frame_in, frame_out : Out(1)
+        One cycle when a frame's first pixel enters / its first result leaves.
+    """
+
+    def __init__(self, *, cfg: Config, qforest: QuantForest, cal=None, width: int,
+                 height: int, build: Build = BUILDS["default"]):
+        if build.frame_store not in ("onchip", "ddr"):
+            raise ValueError(f"frame_store must be 'onchip' or 'ddr', got {build.frame_store!r}")
+        self._cfg, self._qforest, self._cal = cfg, qforest, cal
+        self._width, self._height, self._build = width, height, build
+        f = build.downsample
+        # Checks the sizes (one-line errors) before any logic is built.
+        Downsample(cfg=cfg, width=width * f, height=height * f, factor=f)
+        members = {
+            "i": In(stream.Signature(pixel_layout(cfg))),
+            "o": Out(stream.Signature(result_layout(cfg, build.debug))),
+            "threshold": In(Features.threshold_shape(cfg),
+                            init=fixed.energy_threshold_code(cfg)),
+            "wr_tree": In(unsigned(max(1, ceil_log2(cfg.n_trees)))),
+            "wr_addr": In(unsigned(ceil_log2(node_depth(cfg)))),
+            "wr_data": In(unsigned(node_word_bits(cfg))),
+            "wr_en": In(1),
+            "frame_error": Out(FrameError),
+            "frame_in": Out(1),
+            "frame_out": Out(1),
+        }
+        if build.frame_store == "ddr":
+            from .ddr_history import DdrHistory
+            self._ddr = DdrHistory(cfg=cfg, width=width, height=height)
+            members["m_axi"] = Out(self._ddr.signature.members["m_axi"].signature)
+            members["ddr_error"] = Out(1)
+        super().__init__(members)
+
+    @property
+    def camera_size(self) -> tuple[int, int]:
+        """Input frame size: the core's times the downsampling factor."""
+        f = self._build.downsample
+        return self._width * f, self._height * f
+
+    @staticmethod
+    def flow_fifo_depth(cfg: Config, width: int) -> int:
+        """Debug results: flow beats between the forest and the TTC table at most (the
+        smoothing window's half height and the divergence's line, plus slack)."""
+        return (cfg.smooth // 2 + 2) * width + 64
+
+    def elaborate(self, platform):
+        m = Module()
+        cfg, b = self._cfg, self._build
+        w, h = self._width, self._height
+        cw, ch = self.camera_size
+
+        m.submodules.framer = framer = Framer(cfg=cfg, width=cw, height=ch)
+        m.submodules.downsample = down = Downsample(cfg=cfg, width=cw, height=ch,
+                                                    factor=b.downsample)
+        m.submodules.dog = dog = DoG(cfg=cfg, width=w, height=h, mults=b.dog_mults)
+        ext = b.frame_store == "ddr"
+        m.submodules.temporal = tg = TemporalGabor(cfg=cfg, width=w, height=h,
+                                                   mults=b.temporal_mults,
+                                                   history="external" if ext else "onchip")
+        m.submodules.spatial = sp = SpatialEnergy(cfg=cfg, width=w, height=h,
+                                                  cycles=b.spatial_cycles)
+        m.submodules.features = ft = Features(cfg=cfg, cycles=b.feature_cycles)
+        m.submodules.forest = fo = Forest(cfg, self._qforest, walkers=b.walkers)
+        m.submodules.divergence = dv = Divergence(cfg=cfg, width=w, height=h)
+        m.submodules.smooth = sm = Smooth(cfg=cfg, width=w, height=h)
+        m.submodules.lut = lut = TtcLut(cfg=cfg, cal=self._cal)
+
+        wiring.connect(m, wiring.flipped(self.i), framer.i)
+        wiring.connect(m, framer.o, down.i)
+        wiring.connect(m, down.o, dog.i)
+        if ext:
+            m.submodules.history = hist = self._ddr
+            wiring.connect(m, dog.o, hist.i)
+            wiring.connect(m, hist.o, tg.i)
+            wiring.connect(m, hist.m_axi, wiring.flipped(self.m_axi))
+            m.d.comb += self.ddr_error.eq(hist.error)
+        else:
+            wiring.connect(m, dog.o, tg.i)
+        wiring.connect(m, tg.o, sp.i)
+        wiring.connect(m, sp.o, ft.i)
+        wiring.connect(m, ft.o, fo.i)
+        m.d.comb += [ft.threshold.eq(self.threshold),
+                     fo.wr_tree.eq(self.wr_tree), fo.wr_addr.eq(self.wr_addr),
+                     fo.wr_data.eq(self.wr_data), fo.wr_en.eq(self.wr_en)]
+
+        # Border mask between the forest and the divergence: position of the beat.
+        bx, by = Signal(range(w)), Signal(range(h))
+        inx, iny = Signal(), Signal()
+        mg = cfg.margin
+        flow = Signal(flow_layout(cfg))
+        m.d.comb += [inx.eq((bx >= mg) & (bx < w - mg)), iny.eq((by >= mg) & (by < h - mg)),
+                     flow.eq(fo.o.payload),
+                     flow.ok_x.eq(fo.o.payload.ok_x & inx & iny),
+                     flow.ok_y.eq(fo.o.payload.ok_y & inx & iny)]
+        with m.If(fo.o.valid & fo.o.ready):
+            with m.If(bx == w - 1):
+                m.d.sync += [bx.eq(0), by.eq(Mux(by == h - 1, 0, by + 1))]
+            with m.Else():
+                m.d.sync += bx.eq(bx + 1)
+
+        # Debug: the flow waits in a FIFO for its pixel's result (fork here, join below).
+        if b.debug:
+            m.submodules.flow_fifo = ffifo = fifo.SyncFIFOBuffered(
+                width=2 * cfg.fx.flow.width, depth=self.flow_fifo_depth(cfg, w))
+            m.d.comb += [dv.i.valid.eq(fo.o.valid & ffifo.w_rdy),
+                         ffifo.w_en.eq(fo.o.valid & dv.i.ready),
+                         ffifo.w_data.eq(Cat(flow.vx, flow.vy)),
+                         fo.o.ready.eq(dv.i.ready & ffifo.w_rdy)]
+        else:
+            m.d.comb += [dv.i.valid.eq(fo.o.valid), fo.o.ready.eq(dv.i.ready)]
+        m.d.comb += dv.i.payload.eq(flow)
+
+        wiring.connect(m, dv.o, sm.i)
+        if b.debug:
+            m.submodules.div_fifo = dfifo = fifo.SyncFIFOBuffered(
+                width=cfg.fx.div.width, depth=TtcLut.latency(cfg) + 8)
+            m.d.comb += [lut.i.valid.eq(sm.o.valid & dfifo.w_rdy),
+                         dfifo.w_en.eq(sm.o.valid & lut.i.ready),
+                         dfifo.w_data.eq(sm.o.payload.div_s),
+                         lut.i.payload.eq(sm.o.payload),
+                         sm.o.ready.eq(lut.i.ready & dfifo.w_rdy)]
+        else:
+            wiring.connect(m, sm.o, lut.i)
+
+        # Frames whose window is not whole and well formed: output frame index against
+        # the last one that must be invalid (mod 2**16; in flight there are a few).
+        nt = cfg.nt
+        in_frame = Signal(16)       # index of the newest input frame begun (valid once begun)
+        out_next = Signal(16)       # index the next output frame will have
+        out_cur = Signal(16)        # index of the output frame in progress
+        until = Signal(16, init=(nt - 2) % (1 << 16))
+        m.d.comb += [self.frame_error.eq(framer.error), self.frame_in.eq(framer.frame_start)]
+        with m.If(framer.frame_start):
+            m.d.sync += in_frame.eq(in_frame + 1)
+        with m.If(framer.error.as_value() != 0):
+            # The frame being mended: the one begun last (or, for a stray beat after a
+            # frame, the frame just ended).
+            m.d.sync += until.eq(in_frame + framer.frame_start + nt - 2)
+
+        free = ~self.o.valid | self.o.ready
+        res = lut.o.payload
+        if b.debug:
+            join = lut.o.valid & ffifo.r_rdy & dfifo.r_rdy
+            m.d.comb += [lut.o.ready.eq(free & ffifo.r_rdy & dfifo.r_rdy),
+                         ffifo.r_en.eq(free & join), dfifo.r_en.eq(free & join)]
+        else:
+            join = lut.o.valid
+            m.d.comb += lut.o.ready.eq(free)
+        frame_idx = Mux(res.sof, out_next, out_cur)
+        bad = Signal()
+        m.d.comb += bad.eq(~(until - frame_idx)[15])
+        with m.If(self.o.valid & self.o.ready):
+            m.d.sync += self.o.valid.eq(0)
+        m.d.sync += self.frame_out.eq(0)
+        with m.If(free & join):
+            code = Mux(bad, fixed.INVALID(cfg), res.ttc)
+            m.d.sync += [self.o.valid.eq(1), self.o.payload.ttc.eq(code),
+                         self.o.payload.valid.eq(code != fixed.INVALID(cfg)),
+                         self.o.payload.sof.eq(res.sof), self.o.payload.eol.eq(res.eol)]
+            if b.debug:
+                fw = cfg.fx.flow.width
+                m.d.sync += [self.o.payload.vx.eq(ffifo.r_data[:fw]),
+                             self.o.payload.vy.eq(ffifo.r_data[fw:]),
+                             self.o.payload.div_s.eq(dfifo.r_data)]
+            with m.If(res.sof):
+                m.d.sync += [out_cur.eq(out_next), out_next.eq(out_next + 1),
+                             self.frame_out.eq(1)]
+        return m
+

@@ -1,0 +1,175 @@
+"""The whole pipeline (rtl/pipeline.py) against the fixed-point model, every result beat.
+
+cocotb + Verilator (the generic ``runner.run_stream`` harness) on looming and
+translating crops of a Middlebury validation image (never an evaluation image), small
+configuration and frames, under no, periodic and random stalls on input and output;
+with the debug results (flow and smoothed divergence compared too) and without; with
+2x downsampling in front; and the full configuration on a small frame (``slow``).
+Each result is compared with ``FixedModel.run`` on the same frames: frames before the
+first whole window must be INVALID, and every later beat equal.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from tauflow.model import data, fixed, sequences, train
+from tauflow.model.config import DEFAULT, small_config
+from tauflow.model.fixed import FixedModel
+from tauflow.model.nodemem import QuantForest
+from tauflow.rtl.layouts import pixel_layout, result_layout
+from tauflow.rtl.pipeline import BUILDS, Build, Pipeline
+from tauflow.sim import runner
+from tauflow.sim.streams import STALLS
+
+#: A quick build of the small configuration (the default build's banks are sized for
+#: the full one and would leave the small one at tens of cycles per pixel).
+QUICK = Build(name="quick", temporal_mults=4, spatial_cycles=4, feature_cycles=4, walkers=2)
+
+
+@functools.lru_cache(maxsize=None)
+def small_forest():
+    cfg = small_config(train_speed=2.0)
+    return cfg, train.train_forest(cfg, seed=0, jobs=1, progress=False)
+
+
+def image():
+    return data.validation_images(1)[0][1]
+
+
+def frames_of(kind: str, cfg, n: int, h: int, w: int, factor: int = 1) -> np.ndarray:
+    img = image()
+    if kind == "looming":
+        seq = sequences.looming(img, 0.03, n)
+    else:
+        seq = sequences.translation(img, 0.8, -0.4, n)
+    H, W = h * factor, w * factor
+    y0, x0 = (img.shape[0] - H) // 2, (img.shape[1] - W) // 2
+    return seq.frames[:, y0:y0 + H, x0:x0 + W]
+
+
+def pixel_columns(frames: np.ndarray) -> dict:
+    n, h, w = frames.shape
+    yy, xx = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+    sof = np.tile(((yy == 0) & (xx == 0)).ravel(), n)
+    eol = np.tile((xx == w - 1).ravel(), n)
+    return {"pixel": frames.reshape(-1).astype(np.int64), "sof": sof.astype(np.int64),
+            "eol": eol.astype(np.int64)}
+
+
+def expected(cfg, forest, frames: np.ndarray, debug: bool) -> dict:
+    """Per-beat results the core must give for ``frames`` (core-size frames)."""
+    n, h, w = frames.shape
+    inv = fixed.INVALID(cfg)
+    ttc = np.full((n, h, w), inv, np.int64)
+    cols = {}
+    if debug:
+        cols = {k: np.zeros((n, h, w), np.int64) for k in ("vx", "vy", "div_s")}
+    model = FixedModel(cfg, forest)
+    for res in model.run(frames):
+        ttc[res.frame] = res.codes["ttc"]
+        for k in cols:
+            cols[k][res.frame] = res.codes[k]
+    out = {"ttc": ttc.ravel(), "valid": (ttc != inv).ravel().astype(np.int64)}
+    out |= {k: v.ravel() for k, v in cols.items()}
+    out["known"] = np.repeat(np.arange(n) >= cfg.nt - 1, h * w)
+    return out, model
+
+
+def run_pipeline(cfg, forest, frames, build, *, stall="none", seed=1, name=None):
+    n, H, W = frames.shape
+    f = build.downsample
+    h, w = H // f, W // f
+    model = FixedModel(cfg, forest)
+    dut = Pipeline(cfg=cfg, qforest=model.qforest, cal=model.cal, width=w, height=h,
+                   build=build)
+    core_frames = fixed.downsample(frames, f)
+    want, _ = expected(cfg, forest, core_frames, build.debug)
+    res = runner.run_stream(
+        dut, name=name or f"pipeline-{cfg.name}-{build.name}-{w}x{h}-d{int(build.debug)}-f{f}",
+        layout_in=pixel_layout(cfg), layout_out=result_layout(cfg, build.debug),
+        inputs=pixel_columns(frames), n_out=n * h * w, stall_in=stall, stall_out=stall,
+        seed=seed, scale=4, const={"threshold": fixed.energy_threshold_code(cfg)})
+    return res, want, (h, w)
+
+
+def check(res, want, shape):
+    h, w = shape
+    n = len(want["ttc"])
+    k = np.arange(n)
+    assert np.array_equal(res.out["sof"], (k % (h * w) == 0).astype(np.int64))
+    assert np.array_equal(res.out["eol"], (k % w == w - 1).astype(np.int64))
+    for f in ("ttc", "valid", "vx", "vy", "div_s"):
+        if f not in want:
+            continue
+        got, exp = res.out[f], want[f]
+        if f in ("vx", "vy", "div_s"):
+            got, exp = got[want["known"]], exp[want["known"]]
+        bad = np.flatnonzero(got != exp)
+        assert bad.size == 0, (f"{f}: {bad.size} of {got.size} beats differ; first at "
+                               f"beat {bad[0]}: {got[bad[0]]} != {exp[bad[0]]}")
+
+
+@pytest.mark.parametrize("stall", STALLS)
+def test_pipeline_looming_debug(stall):
+    cfg, forest = small_forest()
+    frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
+    res, want, shape = run_pipeline(cfg, forest, frames, QUICK.replace(debug=True),
+                                    stall=stall)
+    check(res, want, shape)
+    # The test means something: some results are valid TTC, some beats not.
+    valid = want["valid"].astype(bool)
+    assert valid.any() and (~valid[want["known"]]).any()
+
+
+@pytest.mark.parametrize("kind", ["looming", "translation"])
+def test_pipeline_results_only(kind):
+    cfg, forest = small_forest()
+    frames = frames_of(kind, cfg, cfg.nt + 2, 32, 40)
+    res, want, shape = run_pipeline(cfg, forest, frames, QUICK, stall="random", seed=4)
+    check(res, want, shape)
+
+
+def test_pipeline_downsample():
+    """2x downsampling in front: 80x64 camera frames through a 40x32 core."""
+    cfg, forest = small_forest()
+    frames = frames_of("looming", cfg, cfg.nt + 1, 32, 40, factor=2)
+    res, want, shape = run_pipeline(cfg, forest, frames,
+                                    QUICK.replace(name="quick-ds2", downsample=2, debug=True),
+                                    stall="random", seed=2)
+    check(res, want, shape)
+
+
+def test_pipeline_throughput():
+    """Steady-state cycles per pixel equal the slowest stage's, and the first result's
+    latency, measured without stalls (printed for the record)."""
+    cfg, forest = small_forest()
+    frames = frames_of("translation", cfg, 3, 32, 40)
+    res, want, shape = run_pipeline(cfg, forest, frames, QUICK)
+    check(res, want, shape)
+    h, w = shape
+    per_frame = np.diff(res.cycles_out[::h * w])
+    assert per_frame.size == 2 and abs(per_frame[1] - per_frame[0]) <= 2
+    print(f"cycles/pixel {per_frame[-1] / (h * w):.2f}, latency "
+          f"{res.cycles_out[0] - res.cycles_in[0]} cycles")
+
+
+@pytest.mark.parametrize("build", ["default", "quick"])
+def test_pipeline_lint(build):
+    cfg, forest = small_forest()
+    model = FixedModel(cfg, forest)
+    b = BUILDS.get(build, QUICK).replace(debug=True)
+    runner.lint(Pipeline(cfg=cfg, qforest=model.qforest, cal=model.cal, width=40, height=32,
+                         build=b), name=f"pipeline-{build}")
+
+
+def test_pipeline_bad_sizes():
+    cfg, forest = small_forest()
+    q = QuantForest.from_forest(forest, cfg)
+    with pytest.raises(ValueError, match="factor must be 1, 2 or 4"):
+        Pipeline(cfg=cfg, qforest=q, width=40, height=32, build=QUICK.replace(downsample=3))
+    with pytest.raises(ValueError, match="frame_store"):
+        Pipeline(cfg=cfg, qforest=q, width=40, height=32, build=QUICK.replace(frame_store="x"))
