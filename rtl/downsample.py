@@ -45,16 +45,21 @@ class Downsample(wiring.Component):
     """
 
     def __init__(self, *, cfg: Config, width: int, height: int, factor: int):
-        if factor not in (1, 2, 4):
-            raise ValueError(f"downsampling factor must be 1, 2 or 4, got {factor}")
-        if width % factor or height % factor:
-            raise ValueError(f"frame {width}x{height} is not a multiple of the "
-                             f"downsampling factor {factor}")
+        self.check(width=width, height=height, factor=factor)
         self._cfg, self._width, self._height, self._factor = cfg, width, height, factor
         super().__init__({
             "i": In(stream.Signature(pixel_layout(cfg))),
             "o": Out(stream.Signature(pixel_layout(cfg))),
         })
+
+    @staticmethod
+    def check(*, width: int, height: int, factor: int):
+        """Raise ``ValueError`` unless ``factor`` is supported and divides the frame."""
+        if factor not in (1, 2, 4):
+            raise ValueError(f"downsampling factor must be 1, 2 or 4, got {factor}")
+        if width % factor or height % factor:
+            raise ValueError(f"frame {width}x{height} is not a multiple of the "
+                             f"downsampling factor {factor}")
 
     def elaborate(self, platform):
         m = Module()

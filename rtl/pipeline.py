@@ -122,8 +122,7 @@ class Pipeline(wiring.Component):
         self._cfg, self._qforest, self._cal = cfg, qforest, cal
         self._width, self._height, self._build = width, height, build
         f = build.downsample
-        # Checks the sizes (one-line errors) before any logic is built.
-        Downsample(cfg=cfg, width=width * f, height=height * f, factor=f)
+        Downsample.check(width=width * f, height=height * f, factor=f)
         members = {
             "i": In(stream.Signature(pixel_layout(cfg))),
             "o": Out(stream.Signature(result_layout(cfg, build.debug))),
@@ -149,6 +148,11 @@ class Pipeline(wiring.Component):
         """Input frame size: the core's times the downsampling factor."""
         f = self._build.downsample
         return self._width * f, self._height * f
+
+    @staticmethod
+    def threshold_bits(cfg: Config) -> int:
+        """Width of the energy threshold code."""
+        return Features.threshold_shape(cfg).width
 
     @staticmethod
     def flow_fifo_depth(cfg: Config, width: int) -> int:

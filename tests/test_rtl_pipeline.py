@@ -9,6 +9,9 @@ Each result is compared with ``FixedModel.run`` on the same frames: frames befor
 first whole window must be INVALID, and every later beat equal.
 """
 
+# Components whose constructor is expected to raise are never elaborated:
+# amaranth: UnusedElaboratable=no
+
 from __future__ import annotations
 
 import functools

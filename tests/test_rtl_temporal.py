@@ -15,6 +15,9 @@ full-configuration builds with 5 and 114 multipliers are ``slow`` (their Verilat
 builds take one to four minutes here); amaranth.sim covers those banks in the fast tier.
 """
 
+# A component whose constructor is expected to raise is never elaborated:
+# amaranth: UnusedElaboratable=no
+
 from __future__ import annotations
 
 import json

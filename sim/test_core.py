@@ -1,0 +1,124 @@
+"""cocotb test of the whole core (:class:`tauflow.rtl.core.Core`) through its AXI ports,
+with cocotbext-axi's ``AxiStreamSource`` / ``AxiStreamSink``, ``AxiLiteMaster`` and, for
+the external frame store, ``AxiRam`` (driven by ``tests/test_rtl_core.py``).
+
+Test data (:func:`tauflow.sim.runner.load_data`): ``frames`` (camera frames, uint8
+``(n, H, W)``), ``n_out`` (result beats awaited), ``out_bytes`` (bytes per result beat),
+``pause`` (``"none"``, ``"periodic"`` or ``"random"``: pause generators on the video
+source, the result sink and every channel of the RAM), ``seed``, ``writes`` (register
+writes ``[offset, value]`` before the video starts), ``reads`` (offsets read after the
+last result), ``ram_bytes`` (0: no ``m_axi`` port).  Each line is sent as one AXI4-Stream
+packet (``tlast`` on its last pixel), ``tuser`` on the first pixel of each frame.
+
+Result (:func:`~tauflow.sim.runner.save_result`): ``beats`` (hex, one per result beat),
+``tuser``, ``tlast`` (per beat), ``regs`` (offset -> [value, resp] of the reads),
+``cycles_in`` / ``cycles_out`` (clock cycle of the first and last beat of each frame,
+for throughput and latency).
+"""
+
+from __future__ import annotations
+
+import itertools
+import random
+import warnings
+
+import cocotb
+from cocotb.triggers import ClockCycles, RisingEdge
+from cocotbext.axi import (AxiBus, AxiLiteBus, AxiLiteMaster, AxiRam, AxiStreamBus,
+                           AxiStreamFrame, AxiStreamSink, AxiStreamSource)
+
+from tauflow.sim.runner import load_data, save_result
+from tauflow.sim.streams import clock_reset
+
+warnings.filterwarnings("error", module=r"tauflow\.")
+
+
+def pauses(kind: str, seed: int):
+    """Pause generator: ``periodic`` 3 on / 2 off, ``random`` seeded p = 0.3."""
+    if kind == "periodic":
+        return itertools.cycle([False, False, False, True, True])
+    rng = random.Random(seed)
+    return (rng.random() < 0.3 for _ in itertools.count())
+
+
+class TB:
+    def __init__(self, dut, d):
+        self.dut, self.d = dut, d
+        self.cycle = 0
+
+    async def start(self):
+        await clock_reset(self.dut)
+        cocotb.start_soon(self._count())
+        dut, d = self.dut, self.d
+        self.src = AxiStreamSource(AxiStreamBus.from_prefix(dut, "s_axis", bus_separator="__"),
+                                   dut.clk, dut.rst)
+        self.sink = AxiStreamSink(AxiStreamBus.from_prefix(dut, "m_axis", bus_separator="__"),
+                                  dut.clk, dut.rst)
+        self.axil = AxiLiteMaster(AxiLiteBus.from_prefix(dut, "s_axil", bus_separator="__"),
+                                  dut.clk, dut.rst)
+        self.ram = None
+        if d["ram_bytes"]:
+            self.ram = AxiRam(AxiBus.from_prefix(dut, "m_axi", bus_separator="__"),
+                              dut.clk, dut.rst, size=d["ram_bytes"])
+        if d["pause"] != "none":
+            s = d["seed"]
+            self.src.set_pause_generator(pauses(d["pause"], s))
+            self.sink.set_pause_generator(pauses(d["pause"], s + 1))
+            if self.ram is not None:
+                for k, ch in enumerate((self.ram.write_if.aw_channel, self.ram.write_if.w_channel,
+                                        self.ram.write_if.b_channel, self.ram.read_if.ar_channel,
+                                        self.ram.read_if.r_channel)):
+                    ch.set_pause_generator(pauses(d["pause"], s + 2 + k))
+
+    async def _count(self):
+        while True:
+            await RisingEdge(self.dut.clk)
+            self.cycle += 1
+
+
+@cocotb.test()
+async def stream(dut):
+    d = load_data()
+    tb = TB(dut, d)
+    await tb.start()
+    regs = {}
+    for off, value in d["writes"]:
+        r = await tb.axil.write(int(off), int(value).to_bytes(4, "little"))
+        assert int(r.resp) == 0, f"write to 0x{off:02x} answered {r.resp}"
+
+    frames = d["frames"]
+    n, h, w = frames.shape
+
+    async def send():
+        for f in range(n):
+            for y in range(h):
+                line = [int(v) for v in frames[f, y]]
+                await tb.src.send(AxiStreamFrame(line, tuser=[int(y == 0)] + [0] * (w - 1)))
+        await tb.src.wait()
+
+    cocotb.start_soon(send())
+    nb = d["out_bytes"]
+    beats, tuser, tlast, cyc = [], [], [], []
+    limit = d["timeout_cycles"]
+    while len(beats) < d["n_out"]:
+        while tb.sink.empty():
+            await RisingEdge(dut.clk)
+            assert tb.cycle < limit, f"timeout: {len(beats)} of {d['n_out']} result beats"
+        fr = tb.sink.recv_nowait()
+        data = bytes(fr.tdata)
+        assert len(data) % nb == 0
+        k = len(data) // nb
+        # The sink keeps tuser per byte lane (compacted to one value when all agree).
+        users = fr.tuser if isinstance(fr.tuser, list) else [fr.tuser] * len(data)
+        for j in range(k):
+            beats.append(int.from_bytes(data[j * nb:(j + 1) * nb], "little"))
+            tuser.append(int(users[j * nb]))
+            tlast.append(int(j == k - 1))
+        cyc.append(tb.cycle)
+    await ClockCycles(dut.clk, 200)
+    assert tb.sink.empty(), "more result beats than pixels"
+    for off in d["reads"]:
+        r = await tb.axil.read(int(off), 4)
+        regs[str(off)] = [int.from_bytes(bytes(r.data), "little"), int(r.resp)]
+    save_result({"beats": [f"{v:x}" for v in beats], "tuser": tuser, "tlast": tlast,
+                 "regs": regs, "line_cycles": cyc})

@@ -1,0 +1,143 @@
+"""The IP core (rtl/core.py) end to end through its AXI ports, against the fixed model.
+
+cocotb + Verilator with cocotbext-axi (``sim/test_core.py``): video in through
+``AxiStreamSource``, results out through ``AxiStreamSink``, registers through
+``AxiLiteMaster``.  Looming and translating crops of a validation image, the small
+configuration, under no, periodic and random pauses; every result beat compared with
+``FixedModel.run`` (the packing of :func:`tauflow.rtl.core.out_layout`), the framing
+(``tuser`` on the first beat of each frame, ``tlast`` closing each line), and the
+status registers after the run.  A run-time threshold written through AXI4-Lite must
+give the results of the model configured with that threshold.
+"""
+
+# Components whose constructor is expected to raise are never elaborated:
+# amaranth: UnusedElaboratable=no
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tauflow.model import fixed
+from tauflow.model.fixed import FixedModel
+from tauflow.rtl import core as core_mod
+from tauflow.rtl.core import ID, Core, out_layout, registers
+from tauflow.sim import runner
+from tauflow.sim.streams import STALLS
+
+from test_rtl_pipeline import QUICK, expected, frames_of, small_forest
+
+
+def pack(cfg, debug: bool, want: dict) -> np.ndarray:
+    """Expected ``tdata`` of every result beat."""
+    lay = out_layout(cfg, debug)
+    v = np.zeros(len(want["ttc"]), dtype=object)
+    for name, f in lay:
+        if name == "pad":
+            continue
+        col = np.asarray(want[name], dtype=np.int64)
+        if name in ("vx", "vy", "div_s"):
+            col = np.where(want["known"], col, 0)
+        mask = (1 << f.width) - 1
+        v = v + ((col.astype(object) & mask) << f.offset)
+    return v
+
+
+def offsets(cfg, build):
+    return {r.name: r.offset for r in registers(cfg, build, 1, 1)}
+
+
+def run_core(cfg, forest, frames, build, *, pause="none", seed=1, writes=(), debug_mask=True,
+             threshold_cfg=None):
+    n, H, W = frames.shape
+    f = build.downsample
+    h, w = H // f, W // f
+    model = FixedModel(cfg, forest)
+    dut = Core(cfg=cfg, qforest=model.qforest, cal=model.cal, width=w, height=h, build=build)
+    off = offsets(cfg, build)
+    reads = [off[k] for k in ("ID", "VERSION", "FRAME_SIZE", "BUILD", "STATUS", "FRAMES_IN",
+                              "FRAMES_OUT", "MALFORMED", "THRESHOLD_LO")] + [0xFC]
+    nb = out_layout(cfg, build.debug).size // 8
+    ram = 0
+    if build.frame_store == "ddr":
+        ram = 1 << max(12, (2 * (cfg.nt - 1) * w * h - 1).bit_length())
+    data = {"frames": frames.astype(np.uint8), "n_out": n * h * w, "out_bytes": nb,
+            "pause": pause, "seed": seed, "writes": [list(x) for x in writes],
+            "reads": reads, "ram_bytes": ram,
+            "timeout_cycles": 2000 + 200 * n * H * W}
+    rdir = runner.run(dut, name=f"core-{cfg.name}-{build.name}-{w}x{h}-{build.frame_store}"
+                      f"-d{int(build.debug)}-f{f}", test_module="test_core", data=data)
+    import json
+    res = json.loads((rdir / "result.json").read_text())
+    want, _ = expected(threshold_cfg or cfg, forest, fixed.downsample(frames, f), build.debug)
+    return res, want, (h, w), off
+
+
+def check(cfg, build, res, want, shape, n):
+    h, w = shape
+    got = np.array([int(x, 16) for x in res["beats"]], dtype=object)
+    exp = pack(cfg, build.debug, want)
+    if build.debug:
+        # Flow before the first whole window is don't-care: compare it masked like `exp`.
+        lay = out_layout(cfg, True)
+        for name in ("vx", "vy", "div_s"):
+            f = lay[name]
+            mask = ((1 << f.width) - 1) << f.offset
+            got = np.where(want["known"], got, got & ~mask)
+    assert len(got) == n * h * w
+    bad = np.flatnonzero(got != exp)
+    assert bad.size == 0, (f"{bad.size} of {got.size} result beats differ; first at beat "
+                           f"{bad[0]}: 0x{got[bad[0]]:x} != 0x{exp[bad[0]]:x}")
+    k = np.arange(n * h * w)
+    assert res["tuser"] == (k % (h * w) == 0).astype(int).tolist()
+    assert res["tlast"] == (k % w == w - 1).astype(int).tolist()
+
+
+@pytest.mark.parametrize("pause", STALLS)
+def test_core_looming(pause):
+    cfg, forest = small_forest()
+    frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
+    build = QUICK.replace(debug=True)
+    res, want, shape, off = run_core(cfg, forest, frames, build, pause=pause, seed=3)
+    check(cfg, build, res, want, shape, len(frames))
+    regs = res["regs"]
+    n = len(frames)
+    assert regs[str(off["ID"])] == [ID, 0]
+    assert regs[str(off["FRAME_SIZE"])] == [40 | 32 << 16, 0]
+    assert regs[str(off["FRAMES_IN"])] == [n, 0] and regs[str(off["FRAMES_OUT"])] == [n, 0]
+    assert regs[str(off["STATUS"])] == [0, 0] and regs[str(off["MALFORMED"])] == [0, 0]
+    assert regs[str(off["THRESHOLD_LO"])][0] == fixed.energy_threshold_code(cfg) & 0xFFFFFFFF
+    assert regs[str(0xFC)][1] == 2                              # unmapped: SLVERR
+    assert want["valid"].any()
+
+
+def test_core_translation_threshold():
+    """A threshold written through AXI4-Lite takes effect (the model with that threshold
+    gives the same results, and they differ from the default threshold's)."""
+    cfg, forest = small_forest()
+    frames = frames_of("translation", cfg, cfg.nt + 1, 32, 40)
+    cfg2 = cfg.replace(energy_threshold=cfg.energy_threshold * 300)
+    code = fixed.energy_threshold_code(cfg2)
+    off = offsets(cfg, QUICK)
+    writes = [(off["THRESHOLD_LO"], code & 0xFFFFFFFF), (off["THRESHOLD_HI"], code >> 32)]
+    res, want, shape, _ = run_core(cfg, forest, frames, QUICK, pause="random", seed=5,
+                                   writes=writes, threshold_cfg=cfg2)
+    check(cfg, QUICK, res, want, shape, len(frames))
+    base, _ = expected(cfg, forest, frames, False)
+    assert not np.array_equal(base["ttc"], want["ttc"]), "threshold change changed nothing"
+
+
+def test_core_register_map_documented():
+    cfg, _ = small_forest()
+    from tauflow.rtl.axi_lite import register_map
+    text = register_map(registers(cfg, QUICK, 40, 32))
+    for r in registers(cfg, QUICK, 40, 32):
+        assert r.name in text
+    assert core_mod.VERSION >> 16 == 0
+
+
+def test_core_lint():
+    cfg, forest = small_forest()
+    model = FixedModel(cfg, forest)
+    runner.lint(Core(cfg=cfg, qforest=model.qforest, cal=model.cal, width=40, height=32,
+                     build=QUICK.replace(debug=True)), name="core-quick")
