@@ -29,7 +29,7 @@ import numpy as np
 
 __all__ = ["ROOT", "BUILD", "TOP", "WAIVERS", "verilog", "toolchain_env", "build", "run",
            "run_stream", "StreamResult", "lint", "load_data", "save_data", "save_result",
-           "fst_available", "SimulationFailed"]
+           "fst_available", "SimulationFailed", "CoreRun", "build_core_exe", "run_core_exe"]
 
 #: The project root (holding ``sim/``) and the folder of everything the simulations make.
 ROOT = Path(__file__).resolve().parent.parent
@@ -360,3 +360,76 @@ def lint(component, *, name: str = "lint", extra_waivers: tuple[str, ...] = ()) 
     if p.returncode != 0 or "%Warning" in out or "%Error" in out:
         raise AssertionError(f"verilator lint of {name} ({src}):\n{out[-6000:]}")
     return out
+
+
+@dataclass
+class CoreRun:
+    """What :func:`run_core_exe` got back: ``tdata`` (uint64 per result beat), ``tuser``,
+    ``tlast``, and the figures the testbench printed (``cycles``, ``in_sof``,
+    ``out_sof``: the cycle of each frame's first input / output transfer)."""
+
+    tdata: np.ndarray
+    tuser: np.ndarray
+    tlast: np.ndarray
+    figures: dict
+
+    @property
+    def latency(self) -> int:
+        """Cycles from the first pixel in to the first result out."""
+        return int(self.figures["out_sof"][0] - self.figures["in_sof"][0])
+
+    def cycles_per_frame(self) -> np.ndarray:
+        return np.diff(np.asarray(self.figures["out_sof"]))
+
+
+def build_core_exe(component, *, name: str, params: dict | None = None) -> Path:
+    """Build the Verilator-only testbench ``sim/tb_core.cpp`` around a
+    :class:`~tauflow.rtl.core.Core` into ``build/sim/<name>-<hash>/obj/tb_core``
+    (reused while the Verilog and options are unchanged); returns the executable."""
+    text = verilog(component)
+    tb = Path(__file__).resolve().parent / "tb_core.cpp"
+    args = ["--cc", "--exe", "--build", "-O3", "--x-assign", "fast", "--x-initial", "fast",
+            *_waiver_args(), "--top-module", TOP, "--prefix", "Vtop"]
+    key = json.dumps({"params": params or {}, "args": args}, sort_keys=True, default=str)
+    digest = hashlib.sha256((text + key + tb.read_text()).encode()).hexdigest()[:10]
+    bdir = BUILD / f"{name}-{digest}"
+    exe = bdir / "obj" / "tb_core"
+    with _locked(BUILD / f".{name}-{digest}.lock"):
+        if exe.exists():
+            return exe
+        bdir.mkdir(parents=True, exist_ok=True)
+        src = bdir / f"{TOP}.v"
+        src.write_text(text)
+        (bdir / "params.json").write_text(key + "\n")
+        cmd = ["verilator", *args, "-j", str(_make_jobs()), "-Mdir", str(bdir / "obj"),
+               "-o", "tb_core", str(src), str(tb)]
+        p = subprocess.run(cmd, cwd=bdir, env=toolchain_env(), capture_output=True, text=True)
+        (bdir / "build.log").write_text(p.stdout + p.stderr)
+        if p.returncode != 0 or not exe.exists():
+            raise RuntimeError(f"Verilator build of {name} failed; log {bdir / 'build.log'}:\n"
+                               + "\n".join((p.stdout + p.stderr).splitlines()[-30:]))
+    return exe
+
+
+def run_core_exe(exe: Path, frames: np.ndarray, n_out: int, *, seed: int | None = None,
+                 run_name: str = "run") -> CoreRun:
+    """Stream uint8 ``frames`` ``(n, H, W)`` through the testbench ``exe``; fails unless
+    exactly ``n_out`` result beats come out."""
+    frames = np.ascontiguousarray(frames, dtype=np.uint8)
+    n, h, w = frames.shape
+    rdir = exe.parent.parent / f"run-{_slug(run_name)}"
+    rdir.mkdir(parents=True, exist_ok=True)
+    (rdir / "pixels.u8").write_bytes(frames.tobytes())
+    cmd = [str(exe), "pixels.u8", str(w), str(h), str(n), "results.bin", str(n_out)]
+    if seed is not None:
+        cmd.append(str(seed))
+    p = subprocess.run(cmd, cwd=rdir, capture_output=True, text=True)
+    if p.returncode != 0:
+        raise SimulationFailed(f"{exe} failed ({p.returncode}): {p.stderr.strip() or p.stdout.strip()}")
+    raw = np.frombuffer((rdir / "results.bin").read_bytes(), np.uint8).reshape(-1, 9)
+    tdata = raw[:, :8].copy().view("<u8").ravel()
+    figures = {}
+    for item in p.stdout.split():
+        k, _, v = item.partition("=")
+        figures[k] = [int(x) for x in v.split(",") if x] if "sof" in k else int(v)
+    return CoreRun(tdata, raw[:, 8] & 1, (raw[:, 8] >> 1) & 1, figures)

@@ -141,3 +141,26 @@ def test_core_lint():
     model = FixedModel(cfg, forest)
     runner.lint(Core(cfg=cfg, qforest=model.qforest, cal=model.cal, width=40, height=32,
                      build=QUICK.replace(debug=True)), name="core-quick")
+
+
+def core_exe(cfg, forest, build, w, h, name):
+    model = FixedModel(cfg, forest)
+    dut = Core(cfg=cfg, qforest=model.qforest, cal=model.cal, width=w, height=h, build=build)
+    return runner.build_core_exe(dut, name=name)
+
+
+@pytest.mark.parametrize("seed", [None, 7], ids=["no-stall", "random-stall"])
+def test_core_verilator_testbench(seed):
+    """The Verilator-only testbench (``sim/tb_core.cpp``, behind the long regression and
+    the report's throughput) gives the same beats the model does."""
+    cfg, forest = small_forest()
+    build = QUICK.replace(debug=True)
+    frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
+    exe = core_exe(cfg, forest, build, 40, 32, "core-exe-small-quick")
+    n = len(frames)
+    res = runner.run_core_exe(exe, frames, n * 40 * 32, seed=seed, run_name=f"s{seed}")
+    want, _ = expected(cfg, forest, frames, True)
+    check(cfg, build, {"beats": [f"{int(v):x}" for v in res.tdata],
+                       "tuser": res.tuser.astype(int).tolist(),
+                       "tlast": res.tlast.astype(int).tolist()}, want, (32, 40), n)
+    assert len(res.figures["out_sof"]) == n and res.latency > 0
