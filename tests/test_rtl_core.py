@@ -1,3 +1,5 @@
+# amaranth: UnusedElaboratable=no
+# (Amaranth reads that option on line 1 only: constructor-error tests leave components unelaborated.)
 """The IP core (rtl/core.py) end to end through its AXI ports, against the fixed model.
 
 cocotb + Verilator with cocotbext-axi (``sim/test_core.py``): video in through
@@ -9,9 +11,6 @@ configuration, under no, periodic and random pauses; every result beat compared 
 status registers after the run.  A run-time threshold written through AXI4-Lite must
 give the results of the model configured with that threshold.
 """
-
-# Components whose constructor is expected to raise are never elaborated:
-# amaranth: UnusedElaboratable=no
 
 from __future__ import annotations
 
@@ -109,6 +108,19 @@ def test_core_looming(pause):
     assert regs[str(off["THRESHOLD_LO"])][0] == fixed.energy_threshold_code(cfg) & 0xFFFFFFFF
     assert regs[str(0xFC)][1] == 2                              # unmapped: SLVERR
     assert want["valid"].any()
+
+
+@pytest.mark.parametrize("pause", STALLS)
+def test_core_ddr_frame_store(pause):
+    """The external frame store: the history in cocotbext-axi's AxiRam (its channels
+    paused too), the same results."""
+    cfg, forest = small_forest()
+    frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
+    build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
+    res, want, shape, off = run_core(cfg, forest, frames, build, pause=pause, seed=11)
+    check(cfg, build, res, want, shape, len(frames))
+    assert res["regs"][str(off["STATUS"])] == [0, 0]
+    assert res["regs"][str(off["BUILD"])][0] >> 20 & 1 == 1
 
 
 def test_core_translation_threshold():

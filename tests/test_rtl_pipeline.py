@@ -1,3 +1,5 @@
+# amaranth: UnusedElaboratable=no
+# (Amaranth reads that option on line 1 only: constructor-error tests leave components unelaborated.)
 """The whole pipeline (rtl/pipeline.py) against the fixed-point model, every result beat.
 
 cocotb + Verilator (the generic ``runner.run_stream`` harness) on looming and
@@ -8,9 +10,6 @@ with the debug results (flow and smoothed divergence compared too) and without; 
 Each result is compared with ``FixedModel.run`` on the same frames: frames before the
 first whole window must be INVALID, and every later beat equal.
 """
-
-# Components whose constructor is expected to raise are never elaborated:
-# amaranth: UnusedElaboratable=no
 
 from __future__ import annotations
 

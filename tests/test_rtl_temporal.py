@@ -1,3 +1,5 @@
+# amaranth: UnusedElaboratable=no
+# (Amaranth reads that option on line 1 only: constructor-error tests leave components unelaborated.)
 """Temporal Gabor stage (rtl/temporal_gabor.py, rtl/frame_history.py) against
 tauflow.model.fixed.temporal, bit for bit.
 
@@ -14,9 +16,6 @@ frames; without stalls the exact latency and input interval are checked too.  Th
 full-configuration builds with 5 and 114 multipliers are ``slow`` (their Verilator
 builds take one to four minutes here); amaranth.sim covers those banks in the fast tier.
 """
-
-# A component whose constructor is expected to raise is never elaborated:
-# amaranth: UnusedElaboratable=no
 
 from __future__ import annotations
 

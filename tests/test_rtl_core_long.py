@@ -1,0 +1,73 @@
+"""Long regression (``make regress``): the default core at 320 x 240 on the Army looming
+sequence of the paper's Figure 4, through the Verilator-only testbench.
+
+The core of the default build with debug results (flow and smoothed divergence on the
+stream too), the default configuration and the shipped forest, streams ``nt + 2``
+frames of the Section 3.2 Army sequence (camera approaching from 4.5 s at 30 fps)
+starting where the TTC is about 2.5 s.  Every result beat must equal the fixed model's;
+the global-average TTC per frame (``tauflow.model.ttc.global_ttc``) of the RTL's codes
+must equal the model's, and lie near the ground truth.  Prints the measured cycles per
+pixel and latency.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tauflow.model import data, fixed
+from tauflow.model import ttc as ttc_mod
+from tauflow.model.config import DEFAULT
+from tauflow.model.evaluate import TTC0
+from tauflow.model.fixed import FixedModel
+from tauflow.model.forest import load_default
+from tauflow.model.sequences import ttc_looming
+from tauflow.rtl.core import Core, out_layout
+from tauflow.rtl.pipeline import BUILDS
+from tauflow.sim import runner
+
+pytestmark = pytest.mark.slow
+
+
+def test_army_320x240():
+    cfg = DEFAULT
+    forest = load_default(cfg)
+    model = FixedModel(cfg, forest)
+    build = BUILDS["default"].replace(name="default-debug", debug=True)
+    seq = ttc_looming(data.eval_source("Army"), shape=cfg.image_size, ttc0=TTC0, fps=cfg.fps)
+    k0 = int(round((TTC0 - 2.5) * cfg.fps)) - cfg.nt + 1
+    frames = seq.frames[k0:k0 + cfg.nt + 2]
+    n, h, w = frames.shape
+    dut = Core(cfg=cfg, qforest=model.qforest, cal=model.cal, width=w, height=h, build=build)
+    exe = runner.build_core_exe(dut, name=f"core-exe-default-{w}x{h}")
+    res = runner.run_core_exe(exe, frames, n * h * w, run_name="army")
+
+    lay = out_layout(cfg, True)
+    codes = (res.tdata >> np.uint64(lay["ttc"].offset)) & np.uint64((1 << lay["ttc"].width) - 1)
+    codes = codes.astype(np.int64).reshape(n, h, w)
+
+    def field(name):
+        f = lay[name]
+        v = ((res.tdata >> np.uint64(f.offset)) & np.uint64((1 << f.width) - 1)).astype(np.int64)
+        return np.where(v >= 1 << (f.width - 1), v - (1 << f.width), v).reshape(n, h, w)
+
+    vx, vy, ds = field("vx"), field("vy"), field("div_s")
+    assert (codes[:cfg.nt - 1] == fixed.INVALID(cfg)).all()
+    got_ttc, want_ttc, gt = [], [], []
+    for r in model.run(frames):
+        k = r.frame
+        for name, got in (("ttc", codes[k]), ("vx", vx[k]), ("vy", vy[k]), ("div_s", ds[k])):
+            bad = np.argwhere(got != r.codes[name])
+            assert bad.size == 0, (f"frame {k} {name}: {len(bad)} pixels differ, first "
+                                   f"{tuple(bad[0])}: {got[tuple(bad[0])]} != "
+                                   f"{r.codes[name][tuple(bad[0])]}")
+        got_ttc.append(ttc_mod.global_ttc(fixed.ttc_from_code(codes[k], cfg), cfg))
+        want_ttc.append(ttc_mod.global_ttc(r.ttc, cfg))
+        gt.append(float(seq.ttc[k0 + k]))
+    assert got_ttc == want_ttc
+    assert np.all(np.abs(np.array(got_ttc) - np.array(gt)) < 0.5), (got_ttc, gt)
+    assert np.array_equal(res.tuser.reshape(n, -1)[:, 0], np.ones(n))
+    per_px = res.cycles_per_frame() / (h * w)
+    print(f"\nArmy 320x240: global TTC RTL {np.round(got_ttc, 3).tolist()} s, ground truth "
+          f"{np.round(gt, 3).tolist()} s; {per_px.mean():.2f} cycles/pixel, latency "
+          f"{res.latency} cycles")
