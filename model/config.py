@@ -123,8 +123,7 @@ class Formats:
     #: bits); its fractional bits are ``log_frac`` (:attr:`feature`).
     feature_bits: int = 24
     #: Leaf value and flow, pixels/frame (the paper's 12-bit leaf).  The sweep found
-    #: sQ4.5 within 2% too; not adopted yet: the RTL smoothing stage mis-sizes a word
-    #: at that width (its bench fails), to be fixed first.
+    #: sQ4.5 within 2% too (the RTL is bit-exact at both widths).
     leaf: Fmt = Fmt(12, 7)
     flow: Fmt = Fmt(12, 7)
     #: Node memory fields: feature index and child address widths (the paper's 8 and 12).

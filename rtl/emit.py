@@ -38,7 +38,7 @@ TOP = "tauflow_core"
 def _datasheet(cfg, build, width, height, model, regs) -> str:
     fx = cfg.fx
     lay = out_layout(cfg, build.debug)
-    fields = ", ".join(f"`{n}` bits {f.offset}..{f.offset + f.shape.width - 1}"
+    fields = ", ".join(f"`{n}` bits {f.offset}..{f.offset + f.width - 1}"
                        for n, f in lay if n != "pad")
     cam = (width * build.downsample, height * build.downsample)
     lines = [

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from amaranth.hdl import Cat, Module, Mux, Signal, unsigned
+from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, unsigned
 from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out
 from amaranth.utils import ceil_log2
@@ -15,7 +15,7 @@ from .arith import round_shift, saturate, sum_shape
 from .layouts import flow_layout, forest_in_layout, framed, shape_of
 from .tree_engine import TreeEngine, node_depth
 
-__all__ = ["Forest", "forest_cycles", "shift_add"]
+__all__ = ["Forest", "forest_cycles", "forest_worst_case", "shift_add"]
 
 
 def shift_add(value, terms):
@@ -38,43 +38,89 @@ def _adder_tree(values):
     return level[0]
 
 
-def forest_cycles(depth_x, depth_y, walkers: int = 1):
-    """Cycles the stage spends on one pixel, and its latency, given the split nodes each
-    tree visits for the pixel's x and y features (arrays ``(n_trees, ...)``, as
-    ``QuantForest.traverse`` returns): ``(interval, latency)``.
+def _walk_cycles(depth_x, depth_y, walkers: int):
+    """Cycles a lane walks for each pixel: ``2 (dx + 1) + 2 (dy + 1)`` (one walker) or
+    ``2 (max(dx, dy) + 1)`` (two), ``dx``, ``dy`` the slowest tree's split nodes."""
+    import numpy as np
+    dx = np.max(np.asarray(depth_x), axis=0)
+    dy = np.max(np.asarray(depth_y), axis=0)
+    if walkers == 1:
+        return 2 * (dx + 1) + 2 * (dy + 1)
+    return 2 * (np.maximum(dx, dy) + 1)
 
-    One walker per tree: ``T = Tx + Ty`` with ``Tx = 2 * (max over trees of depth_x +
-    1)`` (the slowest walk of the x phase) and ``Ty`` likewise; two walkers:
-    ``T = 2 * (max over trees and channels + 1)``.  The next pixel is accepted
-    ``T + 1`` cycles after this one; its output is valid ``T + 2`` cycles after its
-    input transfer (no output stall).
+
+def forest_cycles(depth_x, depth_y, walkers: int = 1, lanes: int = 1):
+    """Cycles the stage spends on each pixel and its latency, without stalls, given the
+    split nodes each tree visits for the pixels' x and y features (arrays ``(n_trees,
+    n)``, as ``QuantForest.traverse`` returns): ``(interval, latency)``, each ``(n,)``.
+
+    ``interval[k]``: cycles from the input transfer of pixel ``k`` to that of pixel
+    ``k + 1`` (the last one: to the transfer a further pixel would get); ``latency[k]``:
+    from the input transfer of pixel ``k`` to its output transfer.  The schedule of
+    :class:`Forest`: pixel ``k`` goes to lane ``k mod lanes`` and walks there for ``T``
+    cycles (one walker per pixel: ``T = Tx + Ty``, ``Tx = 2 (max over trees of
+    depth_x + 1)``, ``Ty`` likewise; two: ``T = 2 (max over trees and channels + 1)``).
+    The lane holds the sums ``T`` cycles after the transfer, or as soon as its result
+    register has passed on the lane's previous pixel; it takes its next pixel one cycle
+    later.  Results leave in input order, one per cycle at most, through one output
+    register.  With one lane: interval ``T + 1``, latency ``T + 2``.
     """
     import numpy as np
-    dx, dy = np.max(depth_x, axis=0), np.max(depth_y, axis=0)
-    t = 2 * (dx + 1) + 2 * (dy + 1) if walkers == 1 else 2 * (np.maximum(dx, dy) + 1)
-    return t + 1, t + 2
+    t = _walk_cycles(depth_x, depth_y, walkers)
+    n = len(t)
+    accept = np.zeros(n + 1, np.int64)    # input transfer (n: a further pixel)
+    done = np.zeros(n, np.int64)          # cycle the lane loads its result register
+    take = np.zeros(n, np.int64)          # cycle the output register loads the result
+    for k in range(n + 1):
+        a = 0 if k == 0 else accept[k - 1] + 1
+        if k >= lanes:
+            a = max(a, done[k - lanes] + 1)
+        accept[k] = a
+        if k == n:
+            break
+        e = a + int(t[k])
+        if k >= lanes:
+            e = max(e, take[k - lanes])
+        done[k] = e
+        take[k] = e + 1 if k == 0 else max(e + 1, take[k - 1] + 1)
+    return np.diff(accept), take + 1 - accept[:n]
+
+
+def forest_worst_case(max_depth: int, walkers: int = 1, lanes: int = 1):
+    """Steady-state cycles per pixel and latency when every walk is ``max_depth`` deep:
+    ``((T + 1) / lanes, T + 2)`` with ``T = 4 (max_depth + 1)`` (one walker) or ``2
+    (max_depth + 1)`` (two).  The latency bounds every pixel's (no output stall)."""
+    t = 2 * (max_depth + 1) * (2 if walkers == 1 else 1)
+    return (t + 1) / lanes, t + 2
 
 
 class Forest(wiring.Component):
     """Regression forest of the TTC core: ``vx``, ``vy`` from the two channels' features.
 
-    One :class:`~tauflow.rtl.tree_engine.TreeEngine` per tree, all in parallel; the x and
-    y features share the trees.  ``walkers=1``: all engines walk the x features, then
-    all walk the y features.  ``walkers=2``: each engine walks both at once, one on each
-    port of its node memory (twice the throughput, the same memory, twice the feature
-    multiplexers).  The leaf values of each channel are summed (adder tree, exact), multiplied
-    by ``1 / n_trees`` as the shift-add constant of
-    :func:`tauflow.model.fixed.average_terms` (rounding half up once) and saturated to
-    ``cfg.fx.flow``, exactly as :meth:`tauflow.model.fixed.FixedModel.speed_codes`.
+    ``lanes`` pixels in flight, each in its own lane; every lane has its walkers in every
+    tree's :class:`~tauflow.rtl.tree_engine.TreeEngine` (one engine per tree, all in
+    parallel; the x and y features share the trees).  ``walkers=1``: the lane's engines
+    walk the x features, then the y features.  ``walkers=2``: they walk both at once
+    (twice the throughput, twice the feature multiplexers).  Each engine thus runs
+    ``walkers * lanes`` walkers, two on each copy of its node memory (one true dual-port
+    block RAM per copy: ``ceil(walkers * lanes / 2)`` copies).  Pixels are dealt to the
+    lanes round robin (an input beat waits for its lane) and their results collected
+    round robin, so the output is in input order, one beat per input beat, framing
+    passed through.  The leaf values of each channel of a lane are summed (adder tree,
+    exact) into the lane's result register; the output register multiplies the sums by
+    ``1 / n_trees`` as the shift-add constant of :func:`tauflow.model.fixed.average_terms`
+    (rounding half up once) and saturates them to ``cfg.fx.flow``, exactly as
+    :meth:`tauflow.model.fixed.FixedModel.speed_codes`.
 
     Timing (cycles; ``dx``, ``dy``: the most split nodes any tree visits for the pixel's
-    x, y features; ``T = 2 (dx + 1) + 2 (dy + 1)`` with one walker, ``2 (max(dx, dy) +
-    1)`` with two): a pixel is accepted when the stage is idle, the next one ``T + 1``
-    cycles later; its output is valid ``T + 2`` cycles after the input transfer when
-    ``o`` does not stall.  Worst case (``dx = dy = max_depth``), one walker: ``4
-    max_depth + 5`` cycles per pixel, latency ``4 max_depth + 6`` (49 and 50 for the
-    default depth 11); two walkers: ``2 max_depth + 3`` and ``2 max_depth + 4`` (25 and
-    26).  :func:`forest_cycles` gives both per pixel.
+    x, y features; a lane walks ``T = 2 (dx + 1) + 2 (dy + 1)`` cycles with one walker,
+    ``2 (max(dx, dy) + 1)`` with two): with one lane a pixel is accepted when the stage
+    is idle, the next one ``T + 1`` cycles later, and its output is valid ``T + 2`` cycles
+    after the input transfer when ``o`` does not stall; :func:`forest_cycles` gives the
+    exact schedule for any number of lanes.  Worst case (``dx = dy = max_depth``):
+    ``(T + 1) / lanes`` cycles per pixel, latency ``T + 2``
+    (:func:`forest_worst_case`): for the default depth 11, one walker and one lane 49
+    and 50, two walkers 25 and 26, two walkers and three lanes 8.33 and 26.
 
     Parameters
     ----------
@@ -84,7 +130,10 @@ class Forest(wiring.Component):
     qforest : QuantForest
         The trees loaded at configuration (memory init); ``n_trees`` of them.
     walkers : 1 or 2
-        Walks per tree in parallel (build-time).
+        Walks per pixel and tree in parallel (build-time).
+    lanes : int
+        Pixels in flight (build-time); each lane adds ``walkers`` walkers to every
+        engine and a result register.
 
     Members
     -------
@@ -97,18 +146,23 @@ class Forest(wiring.Component):
         default); the bits passed through.
     wr_tree, wr_addr, wr_data, wr_en : In
         Node memory write port: when ``wr_en``, word ``wr_data`` (``node_word_bits``)
-        is written at ``wr_addr`` of tree ``wr_tree``.  Write only while the stage is
-        idle (no beat in flight), else the pixels in flight see a mix of trees.
+        is written at ``wr_addr`` of every copy of tree ``wr_tree``.  Write only while
+        the stage is idle (no beat in flight), else the pixels in flight see a mix of
+        trees.
     """
 
-    def __init__(self, cfg: Config, qforest: QuantForest, *, walkers: int = 1):
+    def __init__(self, cfg: Config, qforest: QuantForest, *, walkers: int = 1,
+                 lanes: int = 1):
         if qforest.n_trees != cfg.n_trees:
             raise ValueError(f"{qforest.n_trees} trees given, the configuration has "
                              f"{cfg.n_trees}")
         if walkers not in (1, 2):
             raise ValueError("walkers must be 1 or 2")
+        if lanes < 1:
+            raise ValueError("lanes must be at least 1")
         self._cfg = cfg
         self._walkers = walkers
+        self._lanes = lanes
         self._words = qforest.words()
         self._depth = node_depth(cfg)
         super().__init__({
@@ -120,85 +174,116 @@ class Forest(wiring.Component):
             "wr_en": In(1),
         })
 
+    @staticmethod
+    def memory_bits(cfg: Config, *, walkers: int = 1, lanes: int = 1) -> int:
+        """Node memory bits of the stage: every copy of every tree."""
+        return cfg.n_trees * TreeEngine.memory_bits(cfg, walkers * lanes)
+
     def elaborate(self, platform):
         cfg = self._cfg
         fx = cfg.fx
         m = Module()
-        dual = self._walkers == 2
+        nw, nl = self._walkers, self._lanes
+        dual = nw == 2
         engines = []
         for k, words in enumerate(self._words):
-            e = TreeEngine(cfg, words=words, walkers=self._walkers)
+            e = TreeEngine(cfg, words=words, walkers=nw * nl)
             m.submodules[f"engine_{k}"] = e
             engines.append(e)
-
-        inp = Signal(forest_in_layout(cfg))
-        start = Signal()
-        if dual:
-            chan = None
-            feats = [inp.feat_x, inp.feat_y]
-        else:
-            chan = Signal()                    # 0: x phase, 1: y phase
-            feats = [Mux(chan, inp.feat_y.as_value(), inp.feat_x.as_value())]
-        for k, e in enumerate(engines):
-            for w in range(self._walkers):
-                m.d.comb += [e.features[w].eq(feats[w]), e.start[w].eq(start)]
             m.d.comb += [e.wr_addr.eq(self.wr_addr), e.wr_data.eq(self.wr_data),
                          e.wr_en.eq(self.wr_en & (self.wr_tree == k))]
-        busy = Cat(b for e in engines for b in e.busy).any()
 
         sshape = sum_shape(shape_of(fx.leaf), cfg.n_trees)
-        sums = []
-        for w in range(self._walkers):
-            t = Signal(sshape, name=f"tree_sum_{w}")
-            m.d.comb += t.eq(_adder_tree([e.leaf[w] for e in engines]))
-            sums.append(t)
-        sum_x = None if dual else Signal(sshape)
-
-        # Averaging pipeline: s1 (the two sums) -> o (shift-add, round, saturate).
-        s1_valid = Signal()
-        s1_x = Signal(sshape)
-        s1_y = Signal(sshape)
-        s1_side = Signal(framed({"ok_x": 1, "ok_y": 1}))
+        side = framed({"ok_x": 1, "ok_y": 1})
+        in_lane = Signal(range(nl)) if nl > 1 else Const(0)
+        out_lane = Signal(range(nl)) if nl > 1 else Const(0)
         move_o = ~self.o.valid | self.o.ready
-        s1_free = ~s1_valid | move_o
-        load_s1 = Signal()
+        idle, r_valid, r_x, r_y, r_side = [], [], [], [], []
+        for lane in range(nl):
+            sfx = "" if nl == 1 else f"_{lane}"
+            walkers = [lane * nw + w for w in range(nw)]
+            inp = Signal(forest_in_layout(cfg), name=f"inp{sfx}")
+            start = Signal(name=f"start{sfx}")
+            lane_idle = Signal(name=f"idle{sfx}")
+            if dual:
+                chan = None
+                feats = [inp.feat_x, inp.feat_y]
+            else:
+                chan = Signal(name=f"chan{sfx}")      # 0: x phase, 1: y phase
+                feats = [Mux(chan, inp.feat_y.as_value(), inp.feat_x.as_value())]
+            for e in engines:
+                for w, j in enumerate(walkers):
+                    m.d.comb += [e.features[j].eq(feats[w]), e.start[j].eq(start)]
+            busy = Cat(e.busy[j] for e in engines for j in walkers).any()
+            sums = []
+            for w, j in enumerate(walkers):
+                t = Signal(sshape, name=f"tree_sum{sfx}_{w}")
+                m.d.comb += t.eq(_adder_tree([e.leaf[j] for e in engines]))
+                sums.append(t)
+            sum_x = None if dual else Signal(sshape, name=f"sum_x{sfx}")
 
-        with m.FSM():
-            with m.State("IDLE"):
-                m.d.comb += self.i.ready.eq(1)
-                with m.If(self.i.valid):
-                    m.d.sync += inp.eq(self.i.payload)
-                    if not dual:
-                        m.d.sync += chan.eq(0)
-                    m.d.comb += start.eq(1)
-                    m.next = "Y" if dual else "X"
-            if not dual:
-                with m.State("X"):
-                    with m.If(~busy):
-                        m.d.sync += [sum_x.eq(sums[0]), chan.eq(1)]
+            # Result register: the lane's two sums and bits, until the output takes them.
+            rv = Signal(name=f"r_valid{sfx}")
+            rx = Signal(sshape, name=f"r_x{sfx}")
+            ry = Signal(sshape, name=f"r_y{sfx}")
+            rs = Signal(side, name=f"r_side{sfx}")
+            collect = move_o & rv & (out_lane == lane)
+            load = Signal(name=f"load{sfx}")
+            accept = self.i.valid & lane_idle & (in_lane == lane)
+
+            with m.FSM(name=f"lane{sfx}"):
+                with m.State("IDLE"):
+                    m.d.comb += lane_idle.eq(1)
+                    with m.If(accept):
+                        m.d.sync += inp.eq(self.i.payload)
+                        if not dual:
+                            m.d.sync += chan.eq(0)
                         m.d.comb += start.eq(1)
-                        m.next = "Y"
-            with m.State("Y"):
-                with m.If(~busy & s1_free):
-                    m.d.comb += load_s1.eq(1)
-                    m.next = "IDLE"
+                        m.next = "Y" if dual else "X"
+                if not dual:
+                    with m.State("X"):
+                        with m.If(~busy):
+                            m.d.sync += [sum_x.eq(sums[0]), chan.eq(1)]
+                            m.d.comb += start.eq(1)
+                            m.next = "Y"
+                with m.State("Y"):
+                    with m.If(~busy & (~rv | collect)):
+                        m.d.comb += load.eq(1)
+                        m.next = "IDLE"
 
-        sx, sy = (sums[0], sums[1]) if dual else (sum_x, sums[0])
-        with m.If(load_s1):
-            m.d.sync += [s1_valid.eq(1), s1_x.eq(sx), s1_y.eq(sy),
-                         s1_side.ok_x.eq(inp.ok_x), s1_side.ok_y.eq(inp.ok_y),
-                         s1_side.sof.eq(inp.sof), s1_side.eol.eq(inp.eol)]
-        with m.Elif(move_o):
-            m.d.sync += s1_valid.eq(0)
+            sx, sy = (sums[0], sums[1]) if dual else (sum_x, sums[0])
+            with m.If(load):
+                m.d.sync += [rv.eq(1), rx.eq(sx), ry.eq(sy),
+                             rs.ok_x.eq(inp.ok_x), rs.ok_y.eq(inp.ok_y),
+                             rs.sof.eq(inp.sof), rs.eol.eq(inp.eol)]
+            with m.Elif(collect):
+                m.d.sync += rv.eq(0)
+            idle.append(lane_idle)
+            r_valid.append(rv)
+            r_x.append(rx)
+            r_y.append(ry)
+            r_side.append(rs)
+
+        m.d.comb += self.i.ready.eq(Array(idle)[in_lane])
+        sel_valid = Signal()
+        sel_x, sel_y = Signal(sshape), Signal(sshape)
+        sel_side = Signal(side)
+        m.d.comb += [sel_valid.eq(Array(r_valid)[out_lane]), sel_x.eq(Array(r_x)[out_lane]),
+                     sel_y.eq(Array(r_y)[out_lane]), sel_side.eq(Array(r_side)[out_lane])]
+        if nl > 1:
+            with m.If(self.i.valid & self.i.ready):
+                m.d.sync += in_lane.eq(Mux(in_lane == nl - 1, 0, in_lane + 1))
+            with m.If(move_o & sel_valid):
+                m.d.sync += out_lane.eq(Mux(out_lane == nl - 1, 0, out_lane + 1))
 
         terms = average_terms(cfg)
         with m.If(move_o):
-            m.d.sync += self.o.valid.eq(s1_valid)
-            with m.If(s1_valid):
+            m.d.sync += self.o.valid.eq(sel_valid)
+            with m.If(sel_valid):
                 m.d.sync += [
-                    self.o.payload.vx.eq(saturate(shift_add(s1_x, terms), fx.flow)),
-                    self.o.payload.vy.eq(saturate(shift_add(s1_y, terms), fx.flow)),
-                    self.o.payload.ok_x.eq(s1_side.ok_x), self.o.payload.ok_y.eq(s1_side.ok_y),
-                    self.o.payload.sof.eq(s1_side.sof), self.o.payload.eol.eq(s1_side.eol),
+                    self.o.payload.vx.eq(saturate(shift_add(sel_x, terms), fx.flow)),
+                    self.o.payload.vy.eq(saturate(shift_add(sel_y, terms), fx.flow)),
+                    self.o.payload.ok_x.eq(sel_side.ok_x), self.o.payload.ok_y.eq(sel_side.ok_y),
+                    self.o.payload.sof.eq(sel_side.sof), self.o.payload.eol.eq(sel_side.eol),
                 ]
         return m

@@ -35,7 +35,9 @@ class Build:
 
     ``dog_mults``, ``temporal_mults``: multipliers of the DoG and temporal filter banks;
     ``spatial_cycles``, ``feature_cycles``: cycles per pixel asked of the spatial and
-    feature stages (they size their banks); ``walkers``: forest walks per tree at once;
+    feature stages (they size their banks); ``walkers``: forest walks per tree at once
+    (x then y, or both); ``lanes``: pixels in the forest at once (node memories
+    replicated, :class:`~.forest.Forest`);
     ``frame_store``: ``"onchip"`` (block RAM) or ``"ddr"`` (AXI4 master);
     ``downsample``: 1, 2 or 4 (camera frames that much larger than the core's);
     ``debug``: results carry ``vx``, ``vy``, ``div_s`` too; ``clock_mhz``: the clock the
@@ -48,6 +50,7 @@ class Build:
     spatial_cycles: int = 58
     feature_cycles: int = 60
     walkers: int = 1
+    lanes: int = 1
     frame_store: str = "onchip"
     downsample: int = 1
     debug: bool = False
@@ -63,7 +66,7 @@ class Build:
 BUILDS = {
     "default": Build(),
     "fast": Build(name="fast", dog_mults=25, temporal_mults=128, spatial_cycles=8,
-                  feature_cycles=8, walkers=2, clock_mhz=200.0),
+                  feature_cycles=8, walkers=2, lanes=3, clock_mhz=200.0),
 }
 
 
@@ -177,7 +180,7 @@ class Pipeline(wiring.Component):
         m.submodules.spatial = sp = SpatialEnergy(cfg=cfg, width=w, height=h,
                                                   cycles=b.spatial_cycles)
         m.submodules.features = ft = Features(cfg=cfg, cycles=b.feature_cycles)
-        m.submodules.forest = fo = Forest(cfg, self._qforest, walkers=b.walkers)
+        m.submodules.forest = fo = Forest(cfg, self._qforest, walkers=b.walkers, lanes=b.lanes)
         m.submodules.divergence = dv = Divergence(cfg=cfg, width=w, height=h)
         m.submodules.smooth = sm = Smooth(cfg=cfg, width=w, height=h)
         m.submodules.lut = lut = TtcLut(cfg=cfg, cal=self._cal)

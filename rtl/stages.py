@@ -17,6 +17,7 @@ from tauflow.model.config import DEFAULT, Config
 
 from .dog import DoG
 from .frame_history import FrameHistory
+from .pipeline import BUILDS
 from .smooth import Smooth
 from .spatial_energy import SpatialEnergy
 from .temporal_gabor import TemporalGabor
@@ -24,44 +25,34 @@ from .ttc_lut import TtcLut
 
 __all__ = ["table", "main"]
 
-#: Build settings: stage parameter per build.
-BUILDS = {
-    "default": {"dog_mults": 1, "temporal_mults": 2, "spatial_cycles": 58,
-                "feature_cycles": 60, "walkers": 1},
-    "fast": {"dog_mults": 25, "temporal_mults": 128, "spatial_cycles": 8,
-             "feature_cycles": 8, "walkers": 2},
-}
-
-
 def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
-    from tauflow.model.nodemem import memory_depth, node_word_bits
-
     from .features import Features
+    from .forest import Forest, forest_worst_case
 
     b = BUILDS[build]
-    d = cfg.max_depth
-    fcyc = 4 * d + 5 if b["walkers"] == 1 else 2 * d + 3
-    tg = TemporalGabor(cfg=cfg, width=width, height=height, mults=b["temporal_mults"])
-    ft = Features(cfg=cfg, cycles=b["feature_cycles"])
+    fw, fl = b.walkers, b.lanes
+    fcyc, flat = forest_worst_case(cfg.max_depth, fw, fl)
+    tg = TemporalGabor(cfg=cfg, width=width, height=height, mults=b.temporal_mults)
+    ft = Features(cfg=cfg, cycles=b.feature_cycles)
     return [
-        {"stage": "DoG", "setting": f"mults={b['dog_mults']}",
-         "cycles": DoG.cycles_per_pixel(cfg=cfg, mults=b["dog_mults"]),
-         "latency": f"{DoG.min_latency(mults=b['dog_mults'])} after pixel (y+r, x+r)",
-         "mults": 2 * b["dog_mults"], "bits": (cfg.dog_size - 1) * width * cfg.fx.pixel.width},
-        {"stage": "frame history + temporal Gabor", "setting": f"mults={b['temporal_mults']}",
+        {"stage": "DoG", "setting": f"mults={b.dog_mults}",
+         "cycles": DoG.cycles_per_pixel(cfg=cfg, mults=b.dog_mults),
+         "latency": f"{DoG.min_latency(mults=b.dog_mults)} after pixel (y+r, x+r)",
+         "mults": 2 * b.dog_mults, "bits": (cfg.dog_size - 1) * width * cfg.fx.pixel.width},
+        {"stage": "frame history + temporal Gabor", "setting": f"mults={b.temporal_mults}",
          "cycles": tg.cycles, "latency": str(tg.latency), "mults": tg.multipliers,
          "bits": FrameHistory.memory_bits(cfg=cfg, width=width, height=height)},
-        {"stage": "spatial energies (both channels)", "setting": f"cycles={b['spatial_cycles']}",
-         "cycles": SpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=b["spatial_cycles"]),
+        {"stage": "spatial energies (both channels)", "setting": f"cycles={b.spatial_cycles}",
+         "cycles": SpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=b.spatial_cycles),
          "latency": "data-dependent (line windows)",
-         "mults": SpatialEnergy.multipliers_of(cfg=cfg, cycles=b["spatial_cycles"]),
+         "mults": SpatialEnergy.multipliers_of(cfg=cfg, cycles=b.spatial_cycles),
          "bits": SpatialEnergy.memory_bits(cfg=cfg, width=width)},
-        {"stage": "features (log2)", "setting": f"cycles={b['feature_cycles']}",
+        {"stage": "features (log2)", "setting": f"cycles={b.feature_cycles}",
          "cycles": ft.cycles, "latency": str(ft.latency), "mults": 0,
          "bits": 5 * (1 << cfg.fx.log_mantissa) * cfg.fx.log_frac},
-        {"stage": "forest (20 tree engines)", "setting": f"walkers={b['walkers']}",
-         "cycles": fcyc, "latency": f"{fcyc + 1} (worst case)", "mults": 0,
-         "bits": cfg.n_trees * memory_depth(cfg) * node_word_bits(cfg)},
+        {"stage": f"forest ({cfg.n_trees} tree engines)", "setting": f"w={fw}, lanes={fl}",
+         "cycles": round(fcyc, 2) if fcyc % 1 else int(fcyc), "latency": f"{flat} (worst case)",
+         "mults": 0, "bits": Forest.memory_bits(cfg, walkers=fw, lanes=fl)},
         {"stage": "divergence", "setting": "", "cycles": 1, "latency": "4 after pixel (y+1, x+1)",
          "mults": 0, "bits": 2 * width * (cfg.fx.flow.width + 1)},
         {"stage": "smoothing (NS x NS)", "setting": "", "cycles": 1,

@@ -7,6 +7,10 @@ expected ``vx``, ``vy`` and the stage's exact ``interval`` and ``latency`` per s
 ``stall_scale`` (:meth:`~tauflow.sim.streams.Stall.named`).
 ``forest_rewrite`` also takes ``wr_tree``, ``wr_words`` (the new tree's node words) and
 ``vx2``, ``vy2``, ``interval2``, ``latency2`` (expected with the new tree).
+
+Result (:func:`tauflow.sim.runner.save_result`): ``cycles_per_pixel``, the mean cycles
+between input transfers of the first stream (the measured steady state, lane fill
+excluded: it counts from the first transfer), and the list ``streams`` of every stream's.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from cocotb.triggers import RisingEdge
 
 from tauflow.model.config import Config
 from tauflow.rtl.layouts import flow_layout, forest_in_layout
-from tauflow.sim.runner import load_data
+from tauflow.sim.runner import load_data, save_result
 from tauflow.sim.streams import Stall, StreamSink, StreamSource, clock_reset
 
 
@@ -36,6 +40,7 @@ class TB:
         dut.wr_tree.value = 0
         dut.wr_addr.value = 0
         dut.wr_data.value = 0
+        self.cycles_per_pixel = []
 
     def beats(self):
         d = self.d
@@ -72,8 +77,14 @@ class TB:
             gap = np.diff(cin)
             assert np.array_equal(gap, interval[:-1]), (
                 f"interval differs at {np.flatnonzero(gap != interval[:-1])[:5]}")
-        self.dut._log.info("%d samples, %d cycles, mean %.2f cycles per sample", n,
-                           int(cout[-1] - cin[0]), (cout[-1] - cin[0]) / n)
+        cpp = float(cin[-1] - cin[0]) / (n - 1)
+        self.dut._log.info("%d samples, %d cycles, %.2f cycles per sample between input "
+                           "transfers", n, int(cout[-1] - cin[0]), cpp)
+        self.cycles_per_pixel.append(cpp)
+
+    def save(self) -> None:
+        save_result({"cycles_per_pixel": self.cycles_per_pixel[0],
+                     "streams": self.cycles_per_pixel})
 
     async def write_tree(self, tree: int, words) -> None:
         dut = self.dut
@@ -93,6 +104,7 @@ async def forest_stream(dut):
     await clock_reset(dut)
     tb = TB(dut, d)
     await tb.stream(d["vx"], d["vy"], d["interval"], d["latency"])
+    tb.save()
 
 
 @cocotb.test()
@@ -103,3 +115,4 @@ async def forest_rewrite(dut):
     await tb.stream(d["vx"], d["vy"], d["interval"], d["latency"])
     await tb.write_tree(int(d["wr_tree"]), d["wr_words"])
     await tb.stream(d["vx2"], d["vy2"], d["interval2"], d["latency2"])
+    tb.save()

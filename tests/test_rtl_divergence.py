@@ -5,7 +5,10 @@ amaranth.sim on small frames (random flow, saturating and mostly invalid inputs,
 41 x 41 window on a frame smaller than it, latency, and the divergence -> smoothing ->
 TTC chain), then cocotb + Verilator: the fixed model's flow of a looming Middlebury
 sequence (shipped default forest) and random flow, two frames per run, under no,
-periodic and seeded random stalls on input and output.
+periodic and seeded random stalls on input and output.  The data tests run at the
+configured flow width (12 bits) and at 10 bits (``cfg.fx.flow`` and ``cfg.fx.leaf``
+narrowed, the width sweep's candidate): every word of the stages follows from the
+formats, and so does every test input range here.
 """
 
 from __future__ import annotations
@@ -16,13 +19,37 @@ import numpy as np
 import pytest
 
 from tauflow.model import data, fixed, sequences
-from tauflow.model.config import DEFAULT, small_config
+from tauflow.model.config import DEFAULT, Fmt, small_config
 from tauflow.rtl.divergence import Divergence
 from tauflow.rtl.layouts import div2_layout, div_s_layout, flow_layout
 from tauflow.rtl.smooth import Smooth
 from tauflow.sim import runner
+from tauflow.sim.payload import Codec
 
 from rtl_bench import STALLS, cycles_per_pixel, frame_beats, run_cocotb, run_stream
+
+#: Flow (and leaf) widths the data tests run at: the configured one and a narrower one.
+FLOW_BITS = [12, 10]
+
+
+def flow_config(cfg, bits: int):
+    """``cfg`` with ``fx.flow`` and ``fx.leaf`` ``bits`` wide (same fractional bits)."""
+    fx = cfg.fx
+    return cfg.replace(fx=fx.replace(flow=Fmt(bits, fx.flow.frac),
+                                     leaf=Fmt(bits, fx.leaf.frac)))
+
+
+def div2_range(cfg) -> tuple[int, int]:
+    """Extreme ``2 div`` codes of ``cfg.fx.flow``: ``+-2 (flow.max - flow.min)``."""
+    fl = cfg.fx.flow
+    return 2 * (fl.min - fl.max), 2 * (fl.max - fl.min)
+
+
+def assert_fits(layout, beats):
+    """Every beat is representable in ``layout`` (amaranth.sim would wrap it silently)."""
+    codec = Codec(layout)
+    for b in beats:
+        codec.pack(b)
 
 
 def random_flow(cfg, shape, seed: int, p_valid: float = 0.85):
@@ -43,13 +70,17 @@ def random_flow(cfg, shape, seed: int, p_valid: float = 0.85):
 
 
 @pytest.mark.parametrize("stall", STALLS)
-def test_divergence_random(stall):
-    cfg = small_config()
+@pytest.mark.parametrize("flow_bits", FLOW_BITS, ids=[f"flow{b}" for b in FLOW_BITS])
+def test_divergence_random(flow_bits, stall):
+    cfg = flow_config(small_config(), flow_bits)
     h, w = 6, 9
     vx, vy, ox, oy = random_flow(cfg, (2, h, w), seed=4)
     beats = frame_beats({"vx": vx, "vy": vy, "ok_x": ox, "ok_y": oy}, (h, w), 2)
+    assert_fits(flow_layout(cfg), beats)
     div2, ok = zip(*(fixed.divergence(vx[f], vy[f], ox[f], oy[f]) for f in range(2)))
     want = frame_beats({"div2": np.stack(div2), "ok": np.stack(ok)}, (h, w), 2)
+    assert_fits(div2_layout(cfg), want)
+    assert max(abs(b["div2"]) for b in want) > div2_range(cfg)[1] // 2
     got, _ = run_stream(Divergence(cfg=cfg, width=w, height=h), beats, len(beats),
                         stall_in=stall, stall_out=stall, seed=6)
     assert got == want
@@ -66,16 +97,19 @@ def smooth_inputs(cfg, shape, seed: int):
 
 
 @pytest.mark.parametrize("stall", STALLS)
-def test_smooth_random(stall):
-    cfg = small_config()
+@pytest.mark.parametrize("flow_bits", FLOW_BITS, ids=[f"flow{b}" for b in FLOW_BITS])
+def test_smooth_random(flow_bits, stall):
+    cfg = flow_config(small_config(), flow_bits)
     h, w = 12, 14
     div2, ok = smooth_inputs(cfg, (2, h, w), seed=8)
-    # frame 0: raw random codes with random validity (exercises saturation of div_s)
+    # frame 0: raw random codes over the whole div2 range with random validity (at 12
+    # bits this reaches the saturation of div_s)
     rng = np.random.default_rng(9)
     ok[0] = rng.random((h, w)) < 0.9
-    lo, hi = -8190, 8190
+    lo, hi = div2_range(cfg)
     div2[0] = np.where(ok[0], rng.integers(lo, hi + 1, (h, w)), 0)
     beats = frame_beats({"div2": div2, "ok": ok}, (h, w), 2)
+    assert_fits(div2_layout(cfg), beats)
     res = [fixed.smooth(div2[f], ok[f], cfg) for f in range(2)]
     want = frame_beats({"div_s": np.stack([r[0] for r in res]),
                         "valid": np.stack([r[1] for r in res])}, (h, w), 2)
@@ -123,16 +157,16 @@ def test_smooth_amaranth_default_window_on_small_frame():
 CONFIGS = {"small": small_config(), "default": DEFAULT}
 
 
-@lru_cache(maxsize=4)
-def flow_set(h: int, w: int):
+@lru_cache(maxsize=8)
+def flow_set(h: int, w: int, flow_bits: int = DEFAULT.fx.flow.width):
     """Two frames of flow codes ``(vx, vy, ok_x, ok_y)``, each ``(2, h, w)``: the fixed
-    model's flow (shipped default forest) of a looming Middlebury sequence, cropped at
-    the centre, with 3 % of the validity bits cleared; then random codes with random
-    validity (85 %)."""
+    model's flow (shipped default forest, leaves and flow ``flow_bits`` wide) of a
+    looming Middlebury sequence, cropped at the centre, with 3 % of the validity bits
+    cleared; then random codes with random validity (85 %)."""
     from tauflow.model.forest import load_default
+    base = flow_config(DEFAULT, flow_bits)
     # The flow does not depend on the TTC table's calibration; leave it out.
-    cfg = DEFAULT.replace(ttc_calibrated=False) if hasattr(DEFAULT, "ttc_calibrated") \
-        else DEFAULT
+    cfg = base.replace(ttc_calibrated=False) if hasattr(base, "ttc_calibrated") else base
     fm = fixed.FixedModel(cfg, load_default(DEFAULT))
     img = data.eval_image(data.EVAL_IMAGES[3])
     seq = sequences.looming(img, 0.01, cfg.nt)
@@ -146,22 +180,24 @@ def flow_set(h: int, w: int):
                  ((vx, rvx), (vy, rvy), (ox, rox), (oy, roy)))
 
 
-def div_set(h: int, w: int):
-    vx, vy, ox, oy = flow_set(h, w)
+def div_set(h: int, w: int, flow_bits: int = DEFAULT.fx.flow.width):
+    vx, vy, ox, oy = flow_set(h, w, flow_bits)
     div2, ok = map(np.stack, zip(*(fixed.divergence(vx[f], vy[f], ox[f], oy[f])
                                    for f in range(2))))
     return div2, ok
 
 
 @pytest.mark.parametrize("stall", STALLS)
-def test_divergence_cocotb(stall):
+@pytest.mark.parametrize("flow_bits", FLOW_BITS, ids=[f"flow{b}" for b in FLOW_BITS])
+def test_divergence_cocotb(flow_bits, stall):
     h, w = 32, 48
-    vx, vy, ox, oy = flow_set(h, w)
-    div2, ok = div_set(h, w)
+    cfg = flow_config(DEFAULT, flow_bits)
+    vx, vy, ox, oy = flow_set(h, w, flow_bits)
+    div2, ok = div_set(h, w, flow_bits)
     assert ok[0].mean() > 0.5 and ok[1].any() and not ok[1].all()
     res = run_cocotb(
-        Divergence(cfg=DEFAULT, width=w, height=h), name=f"divergence-{w}x{h}",
-        layout_in=flow_layout(DEFAULT), layout_out=div2_layout(DEFAULT),
+        Divergence(cfg=cfg, width=w, height=h), name=f"divergence-flow{flow_bits}-{w}x{h}",
+        layout_in=flow_layout(cfg), layout_out=div2_layout(cfg),
         inputs={"vx": vx, "vy": vy, "ok_x": ox, "ok_y": oy},
         outputs={"div2": div2, "ok": ok}, stall=stall)
     if stall == "none":
@@ -176,15 +212,17 @@ SMOOTH_SETS = [("small", 40, 30), ("default", 96, 64)]
 @pytest.mark.parametrize("stall", STALLS)
 @pytest.mark.parametrize("config,width,height", SMOOTH_SETS,
                          ids=[f"{c}-{w}x{h}" for c, w, h in SMOOTH_SETS])
-def test_smooth_cocotb(config, width, height, stall):
-    cfg = CONFIGS[config]
-    div2, ok = div_set(height, width)
+@pytest.mark.parametrize("flow_bits", FLOW_BITS, ids=[f"flow{b}" for b in FLOW_BITS])
+def test_smooth_cocotb(flow_bits, config, width, height, stall):
+    cfg = flow_config(CONFIGS[config], flow_bits)
+    div2, ok = div_set(height, width, flow_bits)
     res = [fixed.smooth(div2[f], ok[f], cfg) for f in range(2)]
     ds, valid = np.stack([r[0] for r in res]), np.stack([r[1] for r in res])
     assert valid[0].any() and not valid[0].all()
     r = cfg.smooth // 2
     res = run_cocotb(
-        Smooth(cfg=cfg, width=width, height=height), name=f"smooth-{config}-{width}x{height}",
+        Smooth(cfg=cfg, width=width, height=height),
+        name=f"smooth-{config}-flow{flow_bits}-{width}x{height}",
         layout_in=div2_layout(cfg), layout_out=div_s_layout(cfg),
         inputs={"div2": div2, "ok": ok}, outputs={"div_s": ds, "valid": valid},
         stall=stall)
@@ -201,7 +239,8 @@ def test_lint(config):
     runner.lint(Smooth(cfg=cfg, width=96, height=64), name=f"smooth-{config}")
 
 
-def test_chain_flow_to_ttc_amaranth():
+@pytest.mark.parametrize("flow_bits", FLOW_BITS, ids=[f"flow{b}" for b in FLOW_BITS])
+def test_chain_flow_to_ttc_amaranth(flow_bits):
     """Divergence -> Smooth -> TtcLut wired stream to stream, against the model's
     ``FixedModel.from_codes`` chain (``divergence``, ``smooth``, ``ttc_codes``)."""
     from amaranth.hdl import Module
@@ -211,7 +250,7 @@ def test_chain_flow_to_ttc_amaranth():
     from tauflow.rtl.layouts import ttc_layout
     from tauflow.rtl.ttc_lut import TtcLut
 
-    cfg = small_config()
+    cfg = flow_config(small_config(), flow_bits)
     h, w = 14, 18
 
     class Chain(wiring.Component):
@@ -237,6 +276,7 @@ def test_chain_flow_to_ttc_amaranth():
     vx[0] = np.rint(5.0 * xx**2 / w).astype(np.int64) + noise[0]
     vy[0] = noise[1]
     beats = frame_beats({"vx": vx, "vy": vy, "ok_x": ox, "ok_y": oy}, (h, w), 2)
+    assert_fits(flow_layout(cfg), beats)
     codes = []
     for f in range(2):
         div2, ok = fixed.divergence(vx[f], vy[f], ox[f], oy[f])

@@ -1,13 +1,16 @@
 """Tree engines and the forest stage against the bit-accurate model.
 
-Two tiers: amaranth.sim unit tests (engine cycle counts, averaging and saturation), and
-cocotb + Verilator runs of the emitted Verilog on real features of the shipped default
-forest and on random trees of the small configuration, each under no, periodic and
-seeded random stalls on input and output.
+Two tiers: amaranth.sim unit tests (engine cycle counts, averaging and saturation, the
+worst-case throughput), and cocotb + Verilator runs of the emitted Verilog on real
+features of the shipped default forest and on random trees of the small configuration,
+each under no, periodic and seeded random stalls on input and output.  Build settings
+``(walkers, lanes)``: :data:`SETTINGS`; ``(2, 3)`` is the fast build's
+(:data:`tauflow.rtl.pipeline.BUILDS`).
 """
 
 from __future__ import annotations
 
+import json
 from functools import lru_cache
 
 import numpy as np
@@ -18,9 +21,19 @@ from tauflow.model.config import DEFAULT, small_config
 from tauflow.model.fixed import FixedModel, average_terms
 from tauflow.model.fixedpoint import saturate, shift_add
 from tauflow.model.nodemem import QuantForest
-from tauflow.rtl.forest import Forest, forest_cycles
+from tauflow.rtl.forest import Forest, forest_cycles, forest_worst_case
 from tauflow.rtl.tree_engine import TreeEngine, node_depth
 from tauflow.sim import runner
+
+#: Build settings ``(walkers, lanes)`` under test: one lane with one or two walkers,
+#: three lanes of one walker (two lanes share a memory copy, the third has its own) and
+#: the fast build's three lanes of two walkers (three copies).
+SETTINGS = [(1, 1), (2, 1), (1, 3), (2, 3)]
+SETTING_IDS = [f"w{w}-l{n}" for w, n in SETTINGS]
+
+
+def build_name(which: str, walkers: int, lanes: int) -> str:
+    return f"forest-{which}-w{walkers}" + ("" if lanes == 1 else f"-l{lanes}")
 
 # --- test data -----------------------------------------------------------------------
 
@@ -114,26 +127,46 @@ def small_set():
     return cfg, qf, fx, fy, okx, oky
 
 
-def expected(cfg, qf, fx, fy, walkers=1):
+def chain_qforest(cfg) -> QuantForest:
+    """``cfg.n_trees`` trees that every input walks to the full depth: a chain of
+    ``cfg.max_depth`` splits whose threshold is the largest feature code (always left),
+    each split's right child a leaf."""
+    d, T = cfg.max_depth, cfg.n_trees
+    size = 2 * d + 1
+    feature = np.full((T, size), -1, np.int64)
+    thr, left, right = (np.zeros((T, size), np.int64) for _ in range(3))
+    feature[:, :d] = np.arange(d) % cfg.n_inputs
+    thr[:, :d] = cfg.fx.feature.max
+    left[:, :d] = np.arange(1, d + 1)
+    right[:, :d] = 2 * d - np.arange(d)
+    rng = np.random.default_rng(5)
+    leaf = np.where(feature < 0, rng.integers(cfg.fx.leaf.min, cfg.fx.leaf.max + 1,
+                                              (T, size)), 0)
+    return QuantForest(feature, thr, left, right, leaf, np.full(T, size, np.int64), cfg)
+
+
+def expected(cfg, qf, fx, fy, walkers=1, lanes=1):
     """Model outputs and the stage's exact cycle counts per sample."""
     terms = average_terms(cfg)
     lx, dx = qf.traverse(fx)
     ly, dy = qf.traverse(fy)
     vx = saturate(shift_add(lx.sum(axis=0), terms), cfg.fx.flow)
     vy = saturate(shift_add(ly.sum(axis=0), terms), cfg.fx.flow)
-    interval, latency = forest_cycles(dx, dy, walkers)
+    interval, latency = forest_cycles(dx, dy, walkers, lanes)
     return vx, vy, interval, latency
 
 
-def stream_data(cfg, qf, fx, fy, okx, oky, stall_in, stall_out, seed=1, walkers=1):
+def stream_data(cfg, qf, fx, fy, okx, oky, stall_in, stall_out, seed=1, walkers=1,
+                lanes=1):
     """Test data of ``sim/test_forest.py``.  Stalls are stretched to the stage's mean
     cycles per pixel (shorter ones would hide behind the walks) and mixed with short
     ones by the seeded random pattern."""
-    vx, vy, interval, latency = expected(cfg, qf, fx, fy, walkers)
+    vx, vy, interval, latency = expected(cfg, qf, fx, fy, walkers, lanes)
     return {"config": cfg.describe(), "feat_x": fx, "feat_y": fy,
             "ok_x": okx.astype(np.int64), "ok_y": oky.astype(np.int64), "vx": vx, "vy": vy,
             "interval": interval, "latency": latency, "stall_in": stall_in,
-            "stall_out": stall_out, "seed": seed, "stall_scale": int(interval.mean())}
+            "stall_out": stall_out, "seed": seed,
+            "stall_scale": max(1, int(interval.mean()))}
 
 
 def test_model_speed_codes_match_expected():
@@ -156,8 +189,8 @@ def test_model_speed_codes_match_expected():
 # --- amaranth.sim: engine cycle counts, averaging --------------------------------------
 
 def run_engine(cfg, words, samples, walkers=1):
-    """Leaf and cycle count of each walk of a TreeEngine under amaranth.sim; with two
-    walkers, walker ``w`` takes ``samples[w]`` and both walk at once, each restarting as
+    """Leaf and cycle count of each walk of a TreeEngine under amaranth.sim; with more
+    walkers, walker ``w`` takes ``samples[w]`` and all walk at once, each restarting as
     soon as it is done."""
     dut = TreeEngine(cfg, words=words, walkers=walkers)
     if walkers == 1:
@@ -204,13 +237,20 @@ def test_engine_cycles(which):
         assert np.array_equal(res[:, 1], 2 * (depth[t] + 1))
 
 
-def test_engine_two_walkers():
-    """Two walks at once on the two memory ports, each exactly 2 (d + 1) cycles."""
+@pytest.mark.parametrize("walkers", [2, 3, 6])
+def test_engine_walkers(walkers):
+    """Several walks at once, two on the ports of each memory copy (``ceil(walkers /
+    2)`` copies), each exactly 2 (d + 1) cycles."""
     cfg, qf, fx, fy, _, _ = small_set()
-    n = 300
+    n = 300 // walkers * 2
     t = 1
-    res = run_engine(cfg, qf.words()[t], [fx[:n], fy[:n]], walkers=2)
-    for r, x in zip(res, (fx[:n], fy[:n])):
+    x = np.concatenate([fx, fy])
+    samples = [x[w * n:(w + 1) * n] for w in range(walkers)]
+    copies = TreeEngine.copies_for(walkers)
+    assert copies == (walkers + 1) // 2
+    assert TreeEngine.memory_bits(cfg, walkers) == copies * TreeEngine.memory_bits(cfg)
+    res = run_engine(cfg, qf.words()[t], samples, walkers=walkers)
+    for r, x in zip(res, samples):
         leaf, depth = qf.traverse(x)
         assert np.array_equal(r[:, 0], leaf[t])
         assert np.array_equal(r[:, 1], 2 * (depth[t] + 1))
@@ -221,38 +261,50 @@ def test_node_depth():
     assert node_depth(small_config()) == 64
 
 
-def run_forest(cfg, qf, fx, fy, walkers=1):
-    """Outputs of the Forest stage under amaranth.sim (no stalls)."""
-    dut = Forest(cfg, qf, walkers=walkers)
+def run_forest(cfg, qf, fx, fy, walkers=1, lanes=1):
+    """Outputs of the Forest stage under amaranth.sim (no stalls); ``run_forest.cycles``
+    holds the cycle of every input and output transfer."""
+    dut = Forest(cfg, qf, walkers=walkers, lanes=lanes)
     got = []
+    t_in, t_out = [], []
 
     async def source(ctx):
+        clock = 0
         for k in range(len(fx)):
             ctx.set(dut.i.payload, {"feat_x": [int(v) for v in fx[k]],
                                     "feat_y": [int(v) for v in fy[k]],
                                     "ok_x": k & 1, "ok_y": (k >> 1) & 1,
                                     "sof": int(k == 0), "eol": 0})
             ctx.set(dut.i.valid, 1)
-            await ctx.tick().until(dut.i.ready)
-            ctx.set(dut.i.valid, 0)
+            while True:
+                _, _, ready = await ctx.tick().sample(dut.i.ready)
+                clock += 1
+                if ready:
+                    break
+            t_in.append(clock)
+        ctx.set(dut.i.valid, 0)
 
     async def sink(ctx):
+        clock = 0
         ctx.set(dut.o.ready, 1)
         while len(got) < len(fx):
             _, _, valid, p = await ctx.tick().sample(dut.o.valid, dut.o.payload)
+            clock += 1
             if valid:
                 got.append((p.vx, p.vy, p.ok_x, p.ok_y, p.sof))
+                t_out.append(clock)
 
     sim = Simulator(dut)
     sim.add_clock(1e-8)
     sim.add_testbench(source)
     sim.add_testbench(sink)
     sim.run()
+    run_forest.cycles = (np.array(t_in), np.array(t_out))
     return np.array(got)
 
 
-@pytest.mark.parametrize("walkers", [1, 2])
-def test_forest_saturates(walkers):
+@pytest.mark.parametrize("walkers,lanes", SETTINGS, ids=SETTING_IDS)
+def test_forest_saturates(walkers, lanes):
     """20 trees of extreme leaves: the shift-add constant of 1/20 is slightly above
     1/20, so the average of 20 maximal leaves saturates; rounding of every other sum."""
     cfg = small_config(n_trees=20, max_depth=3, max_splits=7)
@@ -271,7 +323,7 @@ def test_forest_saturates(walkers):
     qf.leaf[np.arange(cfg.n_trees), leftmost] = cfg.fx.leaf.max
     vx, vy, _, _ = expected(cfg, qf, fx, fy)
     assert vx[0] == cfg.fx.flow.max            # saturated (2049 before clamping)
-    got = run_forest(cfg, qf, fx, fy, walkers)
+    got = run_forest(cfg, qf, fx, fy, walkers, lanes)
     assert np.array_equal(got[:, 0], vx) and np.array_equal(got[:, 1], vy)
     k = np.arange(n)
     assert np.array_equal(got[:, 2], k & 1) and np.array_equal(got[:, 3], (k >> 1) & 1)
@@ -282,30 +334,46 @@ def test_forest_saturates(walkers):
 STALL_CASES = [("none", "none"), ("periodic", "periodic"), ("random", "random")]
 
 
-@pytest.mark.parametrize("stall_in,stall_out", STALL_CASES)
-@pytest.mark.parametrize("walkers", [1, 2])
-def test_forest_small(stall_in, stall_out, walkers):
-    cfg, qf, fx, fy, okx, oky = small_set()
-    runner.run(Forest(cfg, qf, walkers=walkers), name=f"forest-small-w{walkers}",
-               test_module="test_forest", testcase="forest_stream",
-               data=stream_data(cfg, qf, fx, fy, okx, oky, stall_in, stall_out,
-                                walkers=walkers))
+def run_stream_forest(which, walkers, lanes, stall_in, stall_out, testcase="forest_stream",
+                      data=None):
+    """The cocotb stream test of one build; asserts the measured cycles per pixel (no
+    stalls: exactly :func:`forest_cycles`') and returns it."""
+    cfg, qf, fx, fy, okx, oky = default_set() if which == "default" else small_set()
+    if data is None:
+        data = stream_data(cfg, qf, fx, fy, okx, oky, stall_in, stall_out,
+                           walkers=walkers, lanes=lanes)
+    out = runner.run(Forest(cfg, qf, walkers=walkers, lanes=lanes),
+                     name=build_name(which, walkers, lanes), test_module="test_forest",
+                     testcase=testcase, data=data)
+    res = json.loads((out / "result.json").read_text())
+    if stall_in == "none" and stall_out == "none":
+        n = len(data["interval"])
+        assert res["cycles_per_pixel"] == pytest.approx(data["interval"][:n - 1].mean())
+        print(f"forest {which} walkers={walkers} lanes={lanes}: "
+              f"{res['cycles_per_pixel']:.2f} cycles/pixel")
+    return res["cycles_per_pixel"]
 
 
 @pytest.mark.parametrize("stall_in,stall_out", STALL_CASES)
-@pytest.mark.parametrize("walkers", [1, pytest.param(2, marks=pytest.mark.slow)])
-def test_forest_default(stall_in, stall_out, walkers):
-    cfg, qf, fx, fy, okx, oky = default_set()
-    runner.run(Forest(cfg, qf, walkers=walkers), name=f"forest-default-w{walkers}",
-               test_module="test_forest", testcase="forest_stream",
-               data=stream_data(cfg, qf, fx, fy, okx, oky, stall_in, stall_out,
-                                walkers=walkers))
+@pytest.mark.parametrize("walkers,lanes", SETTINGS, ids=SETTING_IDS)
+def test_forest_small(stall_in, stall_out, walkers, lanes):
+    run_stream_forest("small", walkers, lanes, stall_in, stall_out)
 
 
-@pytest.mark.parametrize("walkers", [1, 2])
-def test_forest_rewrite(walkers):
+@pytest.mark.parametrize("stall_in,stall_out", STALL_CASES)
+@pytest.mark.parametrize("walkers,lanes", [(1, 1), pytest.param(2, 1, marks=pytest.mark.slow),
+                                           (2, 3)], ids=["w1-l1", "w2-l1", "w2-l3"])
+def test_forest_default(stall_in, stall_out, walkers, lanes):
+    cpp = run_stream_forest("default", walkers, lanes, stall_in, stall_out)
+    if (walkers, lanes) == (2, 3) and stall_in == stall_out == "none":
+        assert cpp <= forest_worst_case(DEFAULT.max_depth, walkers, lanes)[0]
+
+
+@pytest.mark.parametrize("walkers,lanes", SETTINGS, ids=SETTING_IDS)
+def test_forest_rewrite(walkers, lanes):
     """Replace one tree through the write port; outputs then match the model with the
-    new tree (two walkers: the write shares walker 1's memory port)."""
+    new tree in every lane (every copy of its memory written; on a copy with two walkers
+    the write shares the second walker's port)."""
     cfg, qf, fx, fy, okx, oky = small_set()
     rng = np.random.default_rng(99)
     other = random_qforest(cfg, rng)
@@ -315,20 +383,22 @@ def test_forest_rewrite(walkers):
     for name in ("feature", "threshold", "left", "right", "leaf"):
         getattr(new, name)[t] = getattr(other, name)[0]
     new.n_nodes[t] = other.n_nodes[0]
-    data = stream_data(cfg, qf, fx, fy, okx, oky, "random", "random", walkers=walkers)
-    vx2, vy2, i2, l2 = expected(cfg, new, fx, fy, walkers)
+    data = stream_data(cfg, qf, fx, fy, okx, oky, "random", "random", walkers=walkers,
+                       lanes=lanes)
+    vx2, vy2, i2, l2 = expected(cfg, new, fx, fy, walkers, lanes)
     assert not np.array_equal(vx2, data["vx"])
     data.update(wr_tree=t, wr_words=np.array(new.words()[t], np.int64), vx2=vx2, vy2=vy2,
                 interval2=i2, latency2=l2)
-    runner.run(Forest(cfg, qf, walkers=walkers), name=f"forest-small-w{walkers}",
-               test_module="test_forest", testcase="forest_rewrite", data=data)
+    run_stream_forest("small", walkers, lanes, "random", "random",
+                      testcase="forest_rewrite", data=data)
 
 
 @pytest.mark.parametrize("which", ["small", "default"])
-@pytest.mark.parametrize("walkers", [1, 2])
-def test_forest_lint(which, walkers):
+@pytest.mark.parametrize("walkers,lanes", SETTINGS, ids=SETTING_IDS)
+def test_forest_lint(which, walkers, lanes):
     cfg, qf, *_ = default_set() if which == "default" else small_set()
-    runner.lint(Forest(cfg, qf, walkers=walkers), name=f"forest-{which}-w{walkers}")
+    runner.lint(Forest(cfg, qf, walkers=walkers, lanes=lanes),
+                name=build_name(which, walkers, lanes))
 
 
 def test_worst_case_cycles():
@@ -338,3 +408,75 @@ def test_worst_case_cycles():
     assert [int(v[0]) for v in forest_cycles(d, d)] == [4 * cfg.max_depth + 5,
                                                         4 * cfg.max_depth + 6] == [49, 50]
     assert [int(v[0]) for v in forest_cycles(d, d, walkers=2)] == [25, 26]
+    assert forest_worst_case(cfg.max_depth, 1, 1) == (49, 50)
+    assert forest_worst_case(cfg.max_depth, 2, 1) == (25, 26)
+    assert forest_worst_case(cfg.max_depth, 2, 3) == (25 / 3, 26)
+    # three lanes: three pixels per 25 cycles, each 26 cycles from input to output
+    d = np.full((cfg.n_trees, 30), cfg.max_depth)
+    interval, latency = forest_cycles(d, d, walkers=2, lanes=3)
+    assert np.array_equal(interval, np.tile([1, 1, 23], 10)) and (latency == 26).all()
+
+
+def test_forest_cycles_one_lane():
+    """With one lane the schedule is a pixel at a time: interval T + 1, latency T + 2."""
+    cfg, qf, fx, fy, *_ = small_set()
+    _, dx = qf.traverse(fx)
+    _, dy = qf.traverse(fy)
+    for walkers in (1, 2):
+        t = (2 * (dx.max(0) + 1) + 2 * (dy.max(0) + 1) if walkers == 1 else
+             2 * (np.maximum(dx.max(0), dy.max(0)) + 1))
+        interval, latency = forest_cycles(dx, dy, walkers)
+        assert np.array_equal(interval, t + 1) and np.array_equal(latency, t + 2)
+
+
+@pytest.mark.parametrize("walkers,lanes", SETTINGS, ids=SETTING_IDS)
+def test_forest_schedule_amaranth(walkers, lanes):
+    """Outputs, every input and output transfer cycle as :func:`forest_cycles` on random
+    trees of the small configuration (amaranth.sim, no stalls)."""
+    cfg, qf, fx, fy, *_ = small_set()
+    n = 120
+    vx, vy, interval, latency = expected(cfg, qf, fx[:n], fy[:n], walkers, lanes)
+    got = run_forest(cfg, qf, fx[:n], fy[:n], walkers, lanes)
+    assert np.array_equal(got[:, 0], vx) and np.array_equal(got[:, 1], vy)
+    t_in, t_out = run_forest.cycles
+    assert np.array_equal(np.diff(t_in), interval[:-1])
+    assert np.array_equal(t_out - t_in, latency)
+
+
+def test_forest_worst_case_throughput():
+    """The fast build's setting on the full configuration (20 trees, depth 11) with
+    every walk at the full depth: steady state three pixels per 25 cycles, as
+    :func:`forest_worst_case` and ``make stages`` say, within the fast build's budget
+    (amaranth.sim)."""
+    from tauflow.rtl.pipeline import BUILDS
+    cfg = DEFAULT
+    b = BUILDS["fast"]
+    walkers, lanes = b.walkers, b.lanes
+    qf = chain_qforest(cfg)
+    rng = np.random.default_rng(3)
+    n = 60
+    fx, fy = random_features(cfg, qf, rng, n), random_features(cfg, qf, rng, n)
+    vx, vy, interval, latency = expected(cfg, qf, fx, fy, walkers, lanes)
+    _, depth = qf.traverse(fx)
+    assert (depth == cfg.max_depth).all()
+    got = run_forest(cfg, qf, fx, fy, walkers, lanes)
+    assert np.array_equal(got[:, 0], vx) and np.array_equal(got[:, 1], vy)
+    t_in, t_out = run_forest.cycles
+    assert np.array_equal(np.diff(t_in), interval[:-1])
+    assert np.array_equal(t_out - t_in, latency)
+    steady = (t_in[-1] - t_in[lanes - 1]) / (n - lanes)
+    cpp, lat = forest_worst_case(cfg.max_depth, walkers, lanes)
+    print(f"forest worst case, walkers={walkers} lanes={lanes}: {steady:.2f} cycles/pixel")
+    assert steady == pytest.approx(cpp) and latency.max() == lat
+    row = next(r for r in stages.table(cfg, 640, 480, "fast") if r["stage"].startswith("forest"))
+    assert row["cycles"] == round(cpp, 2)
+    assert row["bits"] == Forest.memory_bits(cfg, walkers=walkers, lanes=lanes) == \
+        3 * Forest.memory_bits(cfg)
+
+
+def test_stages_fast_build_meets_budget(capsys):
+    """``make stages``: both builds meet their cycles-per-pixel budget."""
+    from tauflow.rtl import stages
+    assert stages.main([]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if " build (" in ln]
+    assert len(lines) == 2 and all(ln.endswith("meets the budget") for ln in lines)
