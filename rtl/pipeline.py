@@ -51,7 +51,9 @@ class Build:
     feature_cycles: int = 60
     walkers: int = 1
     lanes: int = 1
-    frame_store: str = "onchip"
+    #: External memory by default: on-chip, the 320x240 history (12.9 Mbit) and the
+    #: spatial line buffers (7.4 Mbit) would not fit an XC7Z045's 19.6 Mbit of block RAM.
+    frame_store: str = "ddr"
     downsample: int = 1
     debug: bool = False
     clock_mhz: float = 150.0

@@ -29,7 +29,8 @@ from tauflow.sim.streams import STALLS
 
 #: A quick build of the small configuration (the default build's banks are sized for
 #: the full one and would leave the small one at tens of cycles per pixel).
-QUICK = Build(name="quick", temporal_mults=4, spatial_cycles=4, feature_cycles=4, walkers=2)
+QUICK = Build(name="quick", temporal_mults=4, spatial_cycles=4, feature_cycles=4, walkers=2,
+              frame_store="onchip")
 
 
 @functools.lru_cache(maxsize=None)
