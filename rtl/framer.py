@@ -94,7 +94,7 @@ class Framer(wiring.Component):
         last_x = x == w - 1
         last_y = y == h - 1
 
-        def emit(pixel, *, skip_rest=False):
+        def emit(pixel):
             """Emit the pixel at (x, y) and step; at the line's end start the next line
             (or close the frame)."""
             m.d.sync += [self.o.valid.eq(1), self.o.payload.pixel.eq(pixel),
