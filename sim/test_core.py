@@ -88,15 +88,26 @@ async def stream(dut):
 
     frames = d["frames"]
     n, h, w = frames.shape
+    packets = d.get("packets") or [([int(v) for v in frames[f, y]], y == 0)
+                                   for f in range(n) for y in range(h)]
 
-    async def send():
-        for f in range(n):
-            for y in range(h):
-                line = [int(v) for v in frames[f, y]]
-                await tb.src.send(AxiStreamFrame(line, tuser=[int(y == 0)] + [0] * (w - 1)))
+    async def send(pk):
+        for pixels, sof in pk:
+            await tb.src.send(AxiStreamFrame(pixels, tuser=[int(sof)] + [0] * (len(pixels) - 1)))
         await tb.src.wait()
 
-    cocotb.start_soon(send())
+    reset_at = d.get("reset_at")
+    if reset_at is not None:
+        # Reset in mid-frame: the first packets, then reset, then the rest from scratch.
+        await send(packets[:reset_at])
+        await ClockCycles(dut.clk, int(d.get("reset_delay", 50)))
+        dut.rst.value = 1
+        await ClockCycles(dut.clk, 3)
+        dut.rst.value = 0
+        await RisingEdge(dut.clk)
+        tb.sink.clear()
+        packets = packets[reset_at:]
+    cocotb.start_soon(send(packets))
     nb = d["out_bytes"]
     beats, tuser, tlast, cyc = [], [], [], []
     limit = d["timeout_cycles"]

@@ -47,7 +47,10 @@ def offsets(cfg, build):
 
 
 def run_core(cfg, forest, frames, build, *, pause="none", seed=1, writes=(), debug_mask=True,
-             threshold_cfg=None):
+             threshold_cfg=None, packets=None, reset_at=None, n_out=None):
+    """Stream ``frames`` (or the given ``packets``, whose mended frames ``frames`` then
+    are) through the core; returns the harness result, the model's expected beats for
+    ``frames``, the core frame shape and the register offsets."""
     n, H, W = frames.shape
     f = build.downsample
     h, w = H // f, W // f
@@ -60,12 +63,14 @@ def run_core(cfg, forest, frames, build, *, pause="none", seed=1, writes=(), deb
     ram = 0
     if build.frame_store == "ddr":
         ram = 1 << max(12, (2 * (cfg.nt - 1) * w * h - 1).bit_length())
-    data = {"frames": frames.astype(np.uint8), "n_out": n * h * w, "out_bytes": nb,
+    data = {"frames": frames.astype(np.uint8), "n_out": n_out or n * h * w, "out_bytes": nb,
+            "packets": packets, "reset_at": reset_at,
             "pause": pause, "seed": seed, "writes": [list(x) for x in writes],
             "reads": reads, "ram_bytes": ram,
             "timeout_cycles": 2000 + 200 * n * H * W}
     rdir = runner.run(dut, name=f"core-{cfg.name}-{build.name}-{w}x{h}-{build.frame_store}"
-                      f"-d{int(build.debug)}-f{f}", test_module="test_core", data=data)
+                      f"-d{int(build.debug)}-f{f}", test_module="test_core", data=data,
+                      run_name=None)
     import json
     res = json.loads((rdir / "result.json").read_text())
     want, _ = expected(threshold_cfg or cfg, forest, fixed.downsample(frames, f), build.debug)
@@ -176,3 +181,76 @@ def test_core_verilator_testbench(seed):
                        "tuser": res.tuser.astype(int).tolist(),
                        "tlast": res.tlast.astype(int).tolist()}, want, (32, 40), n)
     assert len(res.figures["out_sof"]) == n and res.latency > 0
+
+
+def test_core_malformed_frames():
+    """Malformed frames in a stream (a short line, stray pixels after a frame, a frame cut
+    short by an early sof, a line whose tlast is missing): one result frame per frame
+    begun, the status flags and counters, results invalid while the window holds a
+    malformed frame (otherwise equal to the model's on the mended frames), and exact
+    again from the first whole well-formed window on."""
+    from test_rtl_framer import mend
+    cfg, forest = small_forest()
+    h, w = 32, 40
+    src = frames_of("looming", cfg, cfg.nt + 8, h, w)
+    packets = [([int(v) for v in f[y]], y == 0) for f in src for y in range(h)]
+    bad = {1: "short", 3: "stray", 4: "early", 6: "tlast"}
+    for fi in sorted(bad, reverse=True):
+        k = fi * h
+        if bad[fi] == "short":
+            packets[k + 5] = (packets[k + 5][0][:w - 7], False)
+        elif bad[fi] == "stray":
+            packets.insert(k + h, ([17] * 5, False))
+        elif bad[fi] == "early":
+            del packets[k + 20:k + h]
+        elif bad[fi] == "tlast":
+            packets[k + 9] = (packets[k + 9][0] + packets[k + 10][0], False)
+            del packets[k + 10]
+    frames, errors = mend(packets, w, h)
+    frames = np.array(frames)
+    n = len(frames)
+    build = QUICK.replace(debug=True)
+    res, want, shape, off = run_core(cfg, forest, frames, build, pause="random", seed=9,
+                                     packets=packets)
+    got = np.array([int(x, 16) for x in res["beats"]], dtype=object).reshape(n, h * w)
+    exp = pack(cfg, True, want).reshape(n, h * w)
+    invalid = fixed.INVALID(cfg)
+    last_bad = max(bad)
+    for j in range(n):
+        codes = np.array([int(v) & 0xFF for v in got[j]])     # code and valid bit
+        if j < cfg.nt - 1:
+            # No whole window yet (flow and divergence are don't-care): all invalid.
+            assert (codes == invalid).all(), f"frame {j}: valid before the first window"
+        elif any(b < j <= b + cfg.nt - 1 for b in bad):
+            # Every result of a later frame whose window holds a malformed one leaves
+            # after the malformation was seen: all invalid.
+            assert (codes == invalid).all(), f"frame {j}: valid results from a bad window"
+        elif j in bad:
+            # The malformed frame itself: results before the error was seen stand.
+            ok = (codes == invalid) | (got[j] == exp[j])
+            assert ok.all(), f"frame {j}: a result neither invalid nor the model's"
+        else:
+            assert np.array_equal(got[j], exp[j]), f"frame {j} differs"
+    assert any((exp[j] & 0xFF != invalid).any() for j in range(last_bad + 1, n)
+               if any(b < j <= b + cfg.nt - 1 for b in bad)), "the invalid rule was not tested"
+    assert n >= last_bad + cfg.nt + 2
+    regs = res["regs"]
+    assert regs[str(off["FRAMES_IN"])][0] == n and regs[str(off["FRAMES_OUT"])][0] == n
+    from tauflow.rtl.framer import FrameError as E
+    assert regs[str(off["STATUS"])][0] == (E.SHORT_LINE | E.LONG_LINE | E.EARLY_SOF | E.STRAY).value
+    assert regs[str(off["MALFORMED"])][0] == len(errors)
+
+
+def test_core_reset_mid_frame():
+    """Reset in the middle of a frame: afterwards the core behaves as from power-up."""
+    cfg, forest = small_forest()
+    h, w = 32, 40
+    before = frames_of("translation", cfg, 3, h, w)
+    after = frames_of("looming", cfg, cfg.nt + 1, h, w)
+    pk = [([int(v) for v in f[y]], y == 0) for f in (*before, *after) for y in range(h)]
+    cut = 2 * h + 13                                  # 13 lines into the third frame
+    pk = pk[:cut] + pk[3 * h:]
+    res, want, shape, off = run_core(cfg, forest, after, QUICK.replace(debug=True),
+                                     pause="periodic", packets=pk, reset_at=cut)
+    check(cfg, QUICK.replace(debug=True), res, want, shape, len(after))
+    assert res["regs"][str(off["FRAMES_IN"])][0] == len(after)
