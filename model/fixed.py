@@ -50,8 +50,8 @@ import numpy as np
 from . import ttc as fttc
 from .config import Config, Fmt
 from .energy import conv_matrix
-from .fixedpoint import (bits_for, csd_reciprocal, csd_value, log2_fixed, log2_table,
-                         quantize, quantize_symmetric, round_shift, saturate, shift_add, to_int)
+from .fixedpoint import (bits_for, csd_reciprocal, log2_fixed, log2_table, quantize_symmetric,
+                         round_shift, saturate, shift_add, to_int)
 from .nodemem import QuantForest
 from .pipeline import FloatModel, FrameResult, calibration_of, inside_mask
 

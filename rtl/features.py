@@ -96,8 +96,9 @@ class Features(wiring.Component):
         the input's ``sof`` / ``eol``.  Latency: :attr:`latency` cycles from the input
         transfer to ``o.valid``.
     threshold : In(energy_sum_format(cfg)), init ``fixed.energy_threshold_code(cfg)``
-        Energy threshold (unsigned, the totals' format): ``ok`` is ``total >= threshold``.
-        A run-time setting; hold it steady while a frame streams.
+        Energy threshold (unsigned, the totals' format): ``ok`` is ``total >= threshold``,
+        with the value the port has in the cycle the pixel is taken (a run-time setting;
+        the core changes it only at a frame's first pixel).
     """
 
     def __init__(self, *, cfg: Config, cycles: int = 60):
@@ -236,7 +237,13 @@ class Features(wiring.Component):
 
         # Totals: partial sums complete 2 cycles after the last slot.
         levels = self.levels
-        thr = self.threshold
+        # The threshold of each pixel is the port's value when the pixel is taken, carried
+        # alongside its totals (taken in cycle t, partial sums complete in t + 2, the
+        # totals in t + 3 + levels), so a change never splits a pixel.
+        thr1 = Signal.like(self.threshold, name="thr1")
+        with dp.If(done):
+            dp.d.sync += thr1.eq(self.threshold)
+        thr = delay(dp, thr1, levels + 2, name="thr")
         ltot, oks = [], []
         for ch in range(2):
             tot, lv = sum_tree(dp, partial[ch], name=f"total{ch}")

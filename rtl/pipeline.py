@@ -111,7 +111,10 @@ class Pipeline(wiring.Component):
     o : Out(stream.Signature(result_layout(cfg, build.debug)))
         One result per pixel of the core's frame, raster order, framing regenerated.
     threshold : In(Features.threshold_shape(cfg))
-        Energy threshold code (run time).
+        Energy threshold code (run time).  A new value takes effect with the first
+        frame whose first pixel reaches the feature stage after the change (that stage
+        sees a frame's first pixel about ``dog_size // 2 + ns // 2`` lines after the
+        input does), never within a frame.
     wr_tree, wr_addr, wr_data, wr_en : In
         Node memory write port (:class:`~.forest.Forest`).
     frame_error : Out(FrameError)
@@ -201,8 +204,13 @@ class Pipeline(wiring.Component):
         wiring.connect(m, tg.o, sp.i)
         wiring.connect(m, sp.o, ft.i)
         wiring.connect(m, ft.o, fo.i)
-        m.d.comb += [ft.threshold.eq(self.threshold),
-                     fo.wr_tree.eq(self.wr_tree), fo.wr_addr.eq(self.wr_addr),
+        # The threshold changes only at a frame's first pixel into the feature stage.
+        thr_live = Signal(Features.threshold_shape(cfg), init=fixed.energy_threshold_code(cfg))
+        take_sof = ft.i.valid & ft.i.ready & ft.i.payload.sof
+        m.d.comb += ft.threshold.eq(Mux(take_sof, self.threshold, thr_live))
+        with m.If(take_sof):
+            m.d.sync += thr_live.eq(self.threshold)
+        m.d.comb += [fo.wr_tree.eq(self.wr_tree), fo.wr_addr.eq(self.wr_addr),
                      fo.wr_data.eq(self.wr_data), fo.wr_en.eq(self.wr_en)]
 
         # Border mask between the forest and the divergence: position of the beat.

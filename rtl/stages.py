@@ -1,3 +1,5 @@
+# amaranth: UnusedElaboratable=no
+# (This module builds stages only to read their schedules; they are never elaborated.)
 """Cycles per pixel, latency, multipliers and memory of each RTL stage: ``make stages``.
 
 ``python -m tauflow.rtl.stages`` prints, for the default build

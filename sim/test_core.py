@@ -7,13 +7,16 @@ Test data (:func:`tauflow.sim.runner.load_data`): ``frames`` (camera frames, uin
 ``pause`` (``"none"``, ``"periodic"`` or ``"random"``: pause generators on the video
 source, the result sink and every channel of the RAM), ``seed``, ``writes`` (register
 writes ``[offset, value]`` before the video starts), ``reads`` (offsets read after the
-last result), ``ram_bytes`` (0: no ``m_axi`` port).  Each line is sent as one AXI4-Stream
+last result), ``during`` (register traffic while streaming: ``[packet index, "w" or "r",
+offset, value]``, done once that packet has been taken), ``packets`` (optional: the lines to
+send, ``[pixels, sof]``, instead of ``frames``'), ``reset_at`` (optional: reset after
+that many packets, then send the rest), ``ram_bytes`` (0: no ``m_axi`` port).  Each line is sent as one AXI4-Stream
 packet (``tlast`` on its last pixel), ``tuser`` on the first pixel of each frame.
 
 Result (:func:`~tauflow.sim.runner.save_result`): ``beats`` (hex, one per result beat),
 ``tuser``, ``tlast`` (per beat), ``regs`` (offset -> [value, resp] of the reads),
-``cycles_in`` / ``cycles_out`` (clock cycle of the first and last beat of each frame,
-for throughput and latency).
+``line_cycles`` (the cycle each result line arrived), ``resps`` (``[op, offset, resp]``
+of the traffic while streaming).
 """
 
 from __future__ import annotations
@@ -91,9 +94,23 @@ async def stream(dut):
     packets = d.get("packets") or [([int(v) for v in frames[f, y]], y == 0)
                                    for f in range(n) for y in range(h)]
 
-    async def send(pk):
-        for pixels, sof in pk:
+    during = {}
+    for k, op, off, value in d.get("during") or []:
+        during.setdefault(int(k), []).append((op, int(off), int(value)))
+    resps = []
+
+    async def send(pk, first=0):
+        for k, (pixels, sof) in enumerate(pk, start=first):
             await tb.src.send(AxiStreamFrame(pixels, tuser=[int(sof)] + [0] * (len(pixels) - 1)))
+            if k in during:
+                await tb.src.wait()      # the packet's pixels have all been taken
+            for op, off, value in during.get(k, ()):
+                # Register traffic while the video streams.
+                if op == "w":
+                    r = await tb.axil.write(off, value.to_bytes(4, "little"))
+                else:
+                    r = await tb.axil.read(off, 4)
+                resps.append([op, off, int(r.resp)])
         await tb.src.wait()
 
     reset_at = d.get("reset_at")
@@ -107,7 +124,7 @@ async def stream(dut):
         await RisingEdge(dut.clk)
         tb.sink.clear()
         packets = packets[reset_at:]
-    cocotb.start_soon(send(packets))
+    cocotb.start_soon(send(packets, 0 if reset_at is None else reset_at))
     nb = d["out_bytes"]
     beats, tuser, tlast, cyc = [], [], [], []
     limit = d["timeout_cycles"]
@@ -132,4 +149,4 @@ async def stream(dut):
         r = await tb.axil.read(int(off), 4)
         regs[str(off)] = [int.from_bytes(bytes(r.data), "little"), int(r.resp)]
     save_result({"beats": [f"{v:x}" for v in beats], "tuser": tuser, "tlast": tlast,
-                 "regs": regs, "line_cycles": cyc})
+                 "regs": regs, "line_cycles": cyc, "resps": resps})

@@ -10,7 +10,7 @@ import random
 import numpy as np
 from amaranth.sim import Simulator
 
-__all__ = ["STALLS", "stall_fn", "frame_beats", "run_stream"]
+__all__ = ["STALLS", "stall_fn", "frame_beats", "plain", "as_columns", "run_stream"]
 
 from tauflow.sim.streams import STALLS  # the three handshake patterns of every data test
 
@@ -44,6 +44,19 @@ def frame_beats(frames: dict, shape: tuple[int, int], n_frames: int) -> list[dic
                 b["eol"] = int(x == w - 1)
                 beats.append(b)
     return beats
+
+
+def plain(v):
+    """A sampled payload field as an int, or a (nested) list of ints for array fields."""
+    try:
+        return int(v)
+    except TypeError:
+        return [plain(x) for x in v]
+
+
+def as_columns(got: list[dict]) -> dict:
+    """Output beats (dicts) as one array per field (array fields ``(n, ...)``)."""
+    return {k: np.array([g[k] for g in got]) for k in got[0]} if got else {"sof": []}
 
 
 def run_stream(dut, beats, n_out: int, *, stall_in="none", stall_out="none", seed=0,
@@ -86,7 +99,7 @@ def run_stream(dut, beats, n_out: int, *, stall_in="none", stall_out="none", see
             if n > max_cycles:
                 raise TimeoutError(f"only {len(got)} of {n_out} beats in {n} cycles")
             if valid and ready:
-                got.append({f: int(payload[f]) for f in fields})
+                got.append({f: plain(payload[f]) for f in fields})
                 t_out.append(n)
         cycles[0] = n
         ctx.set(dut.o.ready, 1)

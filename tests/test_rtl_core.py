@@ -47,7 +47,7 @@ def offsets(cfg, build):
 
 
 def run_core(cfg, forest, frames, build, *, pause="none", seed=1, writes=(), debug_mask=True,
-             threshold_cfg=None, packets=None, reset_at=None, n_out=None):
+             threshold_cfg=None, packets=None, reset_at=None, n_out=None, during=None):
     """Stream ``frames`` (or the given ``packets``, whose mended frames ``frames`` then
     are) through the core; returns the harness result, the model's expected beats for
     ``frames``, the core frame shape and the register offsets."""
@@ -64,7 +64,7 @@ def run_core(cfg, forest, frames, build, *, pause="none", seed=1, writes=(), deb
     if build.frame_store == "ddr":
         ram = 1 << max(12, (2 * (cfg.nt - 1) * w * h - 1).bit_length())
     data = {"frames": frames.astype(np.uint8), "n_out": n_out or n * h * w, "out_bytes": nb,
-            "packets": packets, "reset_at": reset_at,
+            "packets": packets, "reset_at": reset_at, "during": during,
             "pause": pause, "seed": seed, "writes": [list(x) for x in writes],
             "reads": reads, "ram_bytes": ram,
             "timeout_cycles": 2000 + 200 * n * H * W}
@@ -254,3 +254,64 @@ def test_core_reset_mid_frame():
                                      pause="periodic", packets=pk, reset_at=cut)
     check(cfg, QUICK.replace(debug=True), res, want, shape, len(after))
     assert res["regs"][str(off["FRAMES_IN"])][0] == len(after)
+
+
+def test_core_threshold_changes_at_a_frame_boundary():
+    """A threshold written while the video streams changes the results from one frame
+    on, never within a frame: every frame equals either the old threshold's model or the
+    new one's, old before new, and the switch comes one or two frames after the write."""
+    cfg, forest = small_forest()
+    h, w = 32, 40
+    frames = frames_of("translation", cfg, cfg.nt + 5, h, w)
+    cfg2 = cfg.replace(energy_threshold=cfg.energy_threshold * 300)
+    code = fixed.energy_threshold_code(cfg2)
+    off = offsets(cfg, QUICK)
+    k_write = (cfg.nt + 1) * h + h // 2                  # mid-frame nt + 1
+    during = [[k_write, "w", off["THRESHOLD_HI"], code >> 32],
+              [k_write, "w", off["THRESHOLD_LO"], code & 0xFFFFFFFF]]
+    build = QUICK.replace(debug=True)
+    res, old, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=6,
+                                  during=during)
+    new, _ = expected(cfg2, forest, frames, True)
+    got = np.array([int(x, 16) for x in res["beats"]], dtype=object).reshape(len(frames), -1)
+    e_old = pack(cfg, True, old).reshape(len(frames), -1)
+    e_new = pack(cfg, True, new).reshape(len(frames), -1)
+    which = []
+    for j in range(cfg.nt - 1, len(frames)):
+        is_old, is_new = np.array_equal(got[j], e_old[j]), np.array_equal(got[j], e_new[j])
+        assert is_old or is_new, f"frame {j} is neither threshold's: split within a frame"
+        which.append("new" if is_new and not is_old else "old" if is_old and not is_new else "both")
+    firsts = [j for j, x in enumerate(which, start=cfg.nt - 1) if x == "new"]
+    assert firsts, "the new threshold never took effect"
+    k = firsts[0]
+    assert all(x != "new" for x in which[:k - cfg.nt + 1])
+    assert all(x != "old" for x in which[k - cfg.nt + 1:])
+    assert k in (cfg.nt + 1, cfg.nt + 2), f"switch at frame {k}"
+
+
+def test_core_register_traffic_while_streaming():
+    """Random register traffic during the video (reads everywhere, writes to read-only
+    and unmapped addresses, status clears, node address and low data words without the
+    committing high word) changes no result."""
+    import random
+    cfg, forest = small_forest()
+    frames = frames_of("looming", cfg, cfg.nt + 1, 32, 40)
+    off = offsets(cfg, QUICK)
+    rng = random.Random(4)
+    harmless_w = [off[k] for k in ("ID", "VERSION", "FRAME_SIZE", "BUILD", "FRAMES_IN",
+                                   "FRAMES_OUT", "MALFORMED", "STATUS", "FOREST_ADDR",
+                                   "FOREST_DATA_LO")] + [0x40, 0x80, 0xFC]
+    every = sorted(off.values()) + [0x40, 0xFC]
+    during = []
+    for k in range(0, len(frames) * 32, 3):
+        if rng.random() < 0.5:
+            during.append([k, "r", rng.choice(every), 0])
+        else:
+            during.append([k, "w", rng.choice(harmless_w), rng.getrandbits(32)])
+    res, want, shape, _ = run_core(cfg, forest, frames, QUICK.replace(debug=True),
+                                   pause="random", seed=8, during=during)
+    check(cfg, QUICK.replace(debug=True), res, want, shape, len(frames))
+    mapped = set(off.values())
+    for op, o, resp in res["resps"]:
+        assert resp == (0 if o in mapped else 2), (op, hex(o), resp)
+    assert len(res["resps"]) == len(during)

@@ -12,6 +12,7 @@ zero and the format's maximum included).
 
 from __future__ import annotations
 
+
 import random
 
 import numpy as np
@@ -23,6 +24,8 @@ from tauflow.model.config import DEFAULT, small_config
 from tauflow.rtl.features import Features, features_plan
 from tauflow.rtl.layouts import energy_layout, forest_in_layout
 from tauflow.sim import runner
+
+import rtl_bench
 
 from test_rtl_spatial import random_temporal, real_temporal
 
@@ -126,61 +129,13 @@ def test_leading_one_log_matches_model():
 
 # --- amaranth.sim ----------------------------------------------------------------------
 
-def _stall(kind: str, seed: int):
-    if kind == "none":
-        return lambda: False
-    if kind == "periodic":
-        k = [0]
-
-        def f():
-            k[0] += 1
-            return k[0] % 3 == 0
-        return f
-    rng = random.Random(seed)
-    return lambda: rng.random() < 0.3
-
-
 def run_amaranth(dut, e, *, stall="none", seed=0, drain=100):
     from tauflow.sim.payload import Codec
-    cfg = dut._cfg
-    cin = Codec(energy_layout(cfg))
+    cin = Codec(energy_layout(dut._cfg))
     beats = [cin.unpack(v) for v in cin.pack_columns(**columns(e))]
-    sim = Simulator(dut)
-    sim.add_clock(1e-8)
-    si, so = _stall(stall, seed), _stall(stall, seed + 1)
-    got = []
-
-    async def source(ctx):
-        for b in beats:
-            while si():
-                await ctx.tick()
-            ctx.set(dut.i.valid, 1)
-            ctx.set(dut.i.payload, b)
-            await ctx.tick().until(dut.i.ready)
-            ctx.set(dut.i.valid, 0)
-
-    async def sink(ctx):
-        n = 0
-        while len(got) < len(beats):
-            ready = not so()
-            ctx.set(dut.o.ready, ready)
-            _, _, valid, p = await ctx.tick().sample(dut.o.valid, dut.o.payload)
-            n += 1
-            assert n < 200 * len(beats) + 1000, "timeout"
-            if valid and ready:
-                got.append({"feat_x": [int(v) for v in p.feat_x],
-                            "feat_y": [int(v) for v in p.feat_y],
-                            "ok_x": int(p.ok_x), "ok_y": int(p.ok_y),
-                            "sof": int(p.sof), "eol": int(p.eol)})
-        ctx.set(dut.o.ready, 1)
-        for _ in range(drain):
-            _, _, valid = await ctx.tick().sample(dut.o.valid)
-            assert not valid, "more output beats than input beats"
-
-    sim.add_testbench(source, background=True)
-    sim.add_testbench(sink)
-    sim.run()
-    return {k: np.array([g[k] for g in got]) for k in got[0]} if got else {"sof": []}
+    got, _ = rtl_bench.run_stream(dut, beats, len(beats), stall_in=stall, stall_out=stall,
+                                  seed=seed, drain=drain)
+    return rtl_bench.as_columns(got)
 
 
 @pytest.mark.parametrize("stall", STALLS)
@@ -312,3 +267,49 @@ def test_spatial_features_chain_amaranth():
     for k, (fx_, fy_, ox, oy) in enumerate(got):
         assert fx_ == want["feat_x"][k].tolist() and fy_ == want["feat_y"][k].tolist()
         assert (ox, oy) == (want["ok_x"][k], want["ok_y"][k])
+
+
+@pytest.mark.parametrize("cycles", [60, 3, 1])
+def test_threshold_taken_with_each_pixel(cycles):
+    """The threshold port changes with every beat (here: set with the beat's payload);
+    each pixel's ``ok`` uses the value the port had when that pixel was taken, even
+    with several pixels in flight (amaranth.sim, output stalled at random)."""
+    from tauflow.sim.payload import Codec
+    cfg = CONFIGS["small"]
+    e = random_energies(cfg, 40, seed=8)
+    _, tx = fixed.features(e[:, 0].T, cfg)
+    _, ty = fixed.features(e[:, 1].T, cfg)
+    rng = np.random.default_rng(2)
+    # Thresholds around the totals, so that both outcomes occur.
+    thr = np.maximum(0, (np.concatenate([tx, ty]).max() * rng.random(len(e)))).astype(np.int64)
+    dut = Features(cfg=cfg, cycles=cycles)
+    cin = Codec(energy_layout(cfg))
+    beats = [cin.unpack(v) for v in cin.pack_columns(**columns(e))]
+    got = []
+
+    async def source(ctx):
+        for b, t in zip(beats, thr):
+            ctx.set(dut.i.valid, 1)
+            ctx.set(dut.i.payload, b)
+            ctx.set(dut.threshold, int(t))
+            await ctx.tick().until(dut.i.ready)
+            ctx.set(dut.i.valid, 0)
+            ctx.set(dut.threshold, 0)
+
+    async def sink(ctx):
+        r = random.Random(1)
+        while len(got) < len(beats):
+            ready = r.random() < 0.6
+            ctx.set(dut.o.ready, ready)
+            _, _, valid, p = await ctx.tick().sample(dut.o.valid, dut.o.payload)
+            if valid and ready:
+                got.append((int(p.ok_x), int(p.ok_y)))
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(source, background=True)
+    sim.add_testbench(sink)
+    sim.run()
+    want = list(zip((tx >= thr).astype(int).tolist(), (ty >= thr).astype(int).tolist()))
+    assert got == want
+    assert 0 < sum(g[0] for g in got) < len(got)

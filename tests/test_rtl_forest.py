@@ -448,6 +448,7 @@ def test_forest_worst_case_throughput():
     every walk at the full depth: steady state three pixels per 25 cycles, as
     :func:`forest_worst_case` and ``make stages`` say, within the fast build's budget
     (amaranth.sim)."""
+    from tauflow.rtl import stages
     from tauflow.rtl.pipeline import BUILDS
     cfg = DEFAULT
     b = BUILDS["fast"]

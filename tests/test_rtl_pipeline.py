@@ -6,7 +6,8 @@ cocotb + Verilator (the generic ``runner.run_stream`` harness) on looming and
 translating crops of a Middlebury validation image (never an evaluation image), small
 configuration and frames, under no, periodic and random stalls on input and output;
 with the debug results (flow and smoothed divergence compared too) and without; with
-2x downsampling in front; and the full configuration on a small frame (``slow``).
+2x downsampling in front.  The full configuration runs through the whole core in
+``test_rtl_core_long.py`` (320 x 240, ``make regress``).
 Each result is compared with ``FixedModel.run`` on the same frames: frames before the
 first whole window must be INVALID, and every later beat equal.
 """
@@ -19,7 +20,7 @@ import numpy as np
 import pytest
 
 from tauflow.model import data, fixed, sequences, train
-from tauflow.model.config import DEFAULT, small_config
+from tauflow.model.config import small_config
 from tauflow.model.fixed import FixedModel
 from tauflow.model.nodemem import QuantForest
 from tauflow.rtl.layouts import pixel_layout, result_layout

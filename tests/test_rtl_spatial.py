@@ -13,17 +13,17 @@ the model.
 
 from __future__ import annotations
 
-import random
 
 import numpy as np
 import pytest
-from amaranth.sim import Simulator
 
 from tauflow.model import data, fixed, sequences
 from tauflow.model.config import DEFAULT, small_config
 from tauflow.rtl.layouts import energy_layout, temporal_layout
 from tauflow.rtl.spatial_energy import SpatialEnergy, gabor_plan, gabor_terms
 from tauflow.sim import runner
+
+import rtl_bench
 
 CONFIGS = {"small": small_config(), "default": DEFAULT}
 STALLS = ("none", "periodic", "random")
@@ -118,63 +118,13 @@ def test_schedule():
 
 # --- amaranth.sim ----------------------------------------------------------------------
 
-def _stall(kind: str, seed: int):
-    if kind == "none":
-        return lambda: False
-    if kind == "periodic":
-        k = [0]
-
-        def f():
-            k[0] += 1
-            return k[0] % 3 == 0
-        return f
-    rng = random.Random(seed)
-    return lambda: rng.random() < 0.3
-
-
 def run_amaranth(dut, re, im, *, stall="none", seed=0, drain=200):
     from tauflow.sim.payload import Codec
     cin = Codec(temporal_layout(dut._cfg))
     beats = [cin.unpack(v) for v in cin.pack_columns(**columns(re, im))]
-    sim = Simulator(dut)
-    sim.add_clock(1e-8)
-    si, so = _stall(stall, seed), _stall(stall, seed + 1)
-    got = []
-    n_beats = len(beats)
-    t_in, t_out = [], []
-    cyc = [0]
-
-    async def source(ctx):
-        for b in beats:
-            while si():
-                await ctx.tick()
-            ctx.set(dut.i.valid, 1)
-            ctx.set(dut.i.payload, b)
-            await ctx.tick().until(dut.i.ready)
-            t_in.append(cyc[0])
-            ctx.set(dut.i.valid, 0)
-
-    async def sink(ctx):
-        while len(got) < n_beats:
-            ready = not so()
-            ctx.set(dut.o.ready, ready)
-            _, _, valid, p = await ctx.tick().sample(dut.o.valid, dut.o.payload)
-            cyc[0] += 1
-            assert cyc[0] < 400 * n_beats + 5000, "timeout"
-            if valid and ready:
-                got.append({"ex": [int(v) for v in p.ex], "ey": [int(v) for v in p.ey],
-                            "sof": int(p.sof), "eol": int(p.eol)})
-                t_out.append(cyc[0])
-        ctx.set(dut.o.ready, 1)
-        for _ in range(drain):
-            _, _, valid = await ctx.tick().sample(dut.o.valid)
-            assert not valid, "more output beats than input beats"
-
-    sim.add_testbench(source, background=True)
-    sim.add_testbench(sink)
-    sim.run()
-    out = {k: np.array([g[k] for g in got]) for k in ("ex", "ey", "sof", "eol")}
-    return out, cyc[0]
+    got, cycles = rtl_bench.run_stream(dut, beats, len(beats), stall_in=stall,
+                                       stall_out=stall, seed=seed, drain=drain)
+    return rtl_bench.as_columns(got), cycles
 
 
 @pytest.mark.parametrize("stall", STALLS)

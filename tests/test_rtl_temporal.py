@@ -32,6 +32,8 @@ from tauflow.rtl.frame_history import FrameHistory
 from tauflow.rtl.temporal_gabor import TemporalGabor, temporal_schedule, temporal_terms
 from tauflow.sim import runner
 
+import rtl_bench
+
 CONFIGS = {"small": small_config(), "default": DEFAULT}
 STALLS = ("none", "periodic", "random")
 
@@ -94,20 +96,6 @@ def test_schedule():
 
 # --- amaranth.sim ----------------------------------------------------------------------
 
-def _stall(kind: str, seed: int):
-    if kind == "none":
-        return lambda: False
-    if kind == "periodic":
-        k = [0]
-
-        def f():
-            k[0] += 1
-            return k[0] % 3 == 0
-        return f
-    rng = random.Random(seed)
-    return lambda: rng.random() < 0.3
-
-
 def windows(dogs, nt: int):
     """History-stream beats of ``dogs``: each pixel's ``nt``-frame window (zeros before
     the first frame) and ``full``."""
@@ -130,39 +118,8 @@ def run_amaranth(dut, dogs, *, stall_in="none", stall_out="none", seed=0, drain=
         beats = [{"dog": int(dogs[f, y, x]), "sof": int(y == 0 and x == 0),
                   "eol": int(x == w - 1)}
                  for f in range(n) for y in range(h) for x in range(w)]
-    sim = Simulator(dut)
-    sim.add_clock(1e-8)
-    si, so = _stall(stall_in, seed), _stall(stall_out, seed + 1)
-    got = []
-
-    async def source(ctx):
-        for b in beats:
-            while si():
-                await ctx.tick()
-            ctx.set(dut.i.valid, 1)
-            ctx.set(dut.i.payload, b)
-            await ctx.tick().until(dut.i.ready)
-            ctx.set(dut.i.valid, 0)
-
-    async def sink(ctx):
-        cycles = 0
-        while len(got) < len(beats):
-            ready = not so()
-            ctx.set(dut.o.ready, ready)
-            _, _, valid, p = await ctx.tick().sample(dut.o.valid, dut.o.payload)
-            cycles += 1
-            assert cycles < 200 * len(beats) + 1000, "timeout"
-            if valid and ready:
-                got.append({"re": [int(v) for v in p.re], "im": [int(v) for v in p.im],
-                            "full": int(p.full), "sof": int(p.sof), "eol": int(p.eol)})
-        ctx.set(dut.o.ready, 1)
-        for _ in range(drain):
-            _, _, valid = await ctx.tick().sample(dut.o.valid)
-            assert not valid, "more output beats than input beats"
-
-    sim.add_testbench(source, background=True)
-    sim.add_testbench(sink)
-    sim.run()
+    got, _ = rtl_bench.run_stream(dut, beats, len(beats), stall_in=stall_in,
+                                  stall_out=stall_out, seed=seed, drain=drain)
     return got
 
 
