@@ -36,7 +36,7 @@ class Divergence(wiring.Component):
     Attributes
     ----------
     i : In(stream.Signature(flow_layout(cfg)))
-        ``vx``, ``vy`` (``cfg.fx.flow``, signed Q4.7 pixels/frame by default) and their validity.
+        ``vx``, ``vy`` (``cfg.fx.flow``, signed Q4.5 pixels/frame by default) and their validity.
     o : Out(stream.Signature(div2_layout(cfg)))
         ``div2`` (signed, flow codes, exact: ``2 div`` in units of ``2**-flow.frac``
         per frame) and ``ok``.  Latency: without stalls, the output transfer of pixel

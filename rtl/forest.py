@@ -134,6 +134,10 @@ class Forest(wiring.Component):
     lanes : int
         Pixels in flight (build-time); each lane adds ``walkers`` walkers to every
         engine and a result register.
+    banks : 1 or 2
+        Banks of every node memory (build-time): with 2 a new forest is written into
+        one bank while pixels walk the other, and ``bank`` picks per pixel which one
+        they walk.  ``qforest`` is in both at configuration.  Twice the node memory.
 
     Members
     -------
@@ -142,17 +146,36 @@ class Forest(wiring.Component):
         (``cfg.fx.feature``, signed Q17.6 by default); ``ok_x``, ``ok_y``, ``sof``,
         ``eol`` passed through.
     o : Out(stream.Signature(flow_layout(cfg)))
-        ``vx``, ``vy``: flow codes (``cfg.fx.flow``, signed Q4.7 pixels/frame by
+        ``vx``, ``vy``: flow codes (``cfg.fx.flow``, signed Q4.5 pixels/frame by
         default); the bits passed through.
-    wr_tree, wr_addr, wr_data, wr_en : In
+    bank : In(1)
+        Node memory bank of the pixel transferred on ``i`` in this cycle (sampled with
+        the payload, at the input transfer): the pixel walks that bank in every tree,
+        whatever ``bank`` does later (ignored with ``banks=1``).
+    wr_tree, wr_addr, wr_bank, wr_data, wr_en : In
         Node memory write port: when ``wr_en``, word ``wr_data`` (``node_word_bits``)
-        is written at ``wr_addr`` of every copy of tree ``wr_tree``.  Write only while
-        the stage is idle (no beat in flight), else the pixels in flight see a mix of
-        trees.
+        is written at ``wr_addr`` of bank ``wr_bank`` (ignored with ``banks=1``) of
+        every copy of tree ``wr_tree``.  The inputs are registered: the word is in the
+        memory 2 cycles after the ``wr_en`` cycle (3 if a walk was fetching on the
+        port), so a pixel transferred 3 cycles or more after the last ``wr_en`` sees it.
+        ``wr_en`` at most every other cycle while pixels are in flight (the AXI4-Lite
+        register block writes at most one word per 2 cycles).  Write a bank only while
+        no pixel in flight walks it (``bank_busy``), else those pixels see a mix of
+        trees; with ``banks=1``: only while the stage is idle.  Writes never delay or
+        disturb the walks of the other bank.
+    bank_busy : Out(2)
+        Bit ``b``: a pixel walking bank ``b`` is in a lane (from the cycle after its
+        input transfer until its sums have left the engines).
+    overrun : Out(1)
+        Sticky (cleared by reset): some walk was cut by the level bound (a corrupt
+        tree: more than ``cfg.max_depth`` splits on a path, e.g. a child address loop
+        or one pointing past the tree); that tree's leaf value was taken as 0
+        (:class:`~tauflow.rtl.tree_engine.TreeEngine`).  The stream goes on, one output
+        beat per input beat, each walk at most ``2 (cfg.max_depth + 1)`` cycles.
     """
 
     def __init__(self, cfg: Config, qforest: QuantForest, *, walkers: int = 1,
-                 lanes: int = 1):
+                 lanes: int = 1, banks: int = 1):
         if qforest.n_trees != cfg.n_trees:
             raise ValueError(f"{qforest.n_trees} trees given, the configuration has "
                              f"{cfg.n_trees}")
@@ -160,6 +183,9 @@ class Forest(wiring.Component):
             raise ValueError("walkers must be 1 or 2")
         if lanes < 1:
             raise ValueError("lanes must be at least 1")
+        if banks not in (1, 2):
+            raise ValueError("banks must be 1 or 2")
+        self._banks = banks
         self._cfg = cfg
         self._walkers = walkers
         self._lanes = lanes
@@ -168,16 +194,20 @@ class Forest(wiring.Component):
         super().__init__({
             "i": In(stream.Signature(forest_in_layout(cfg))),
             "o": Out(stream.Signature(flow_layout(cfg))),
+            "bank": In(1),
             "wr_tree": In(unsigned(max(1, ceil_log2(cfg.n_trees)))),
             "wr_addr": In(unsigned(ceil_log2(self._depth))),
+            "wr_bank": In(1),
             "wr_data": In(unsigned(node_word_bits(cfg))),
             "wr_en": In(1),
+            "bank_busy": Out(2),
+            "overrun": Out(1),
         })
 
     @staticmethod
-    def memory_bits(cfg: Config, *, walkers: int = 1, lanes: int = 1) -> int:
-        """Node memory bits of the stage: every copy of every tree."""
-        return cfg.n_trees * TreeEngine.memory_bits(cfg, walkers * lanes)
+    def memory_bits(cfg: Config, *, walkers: int = 1, lanes: int = 1, banks: int = 1) -> int:
+        """Node memory bits of the stage: every bank of every copy of every tree."""
+        return cfg.n_trees * TreeEngine.memory_bits(cfg, walkers * lanes, banks)
 
     def elaborate(self, platform):
         cfg = self._cfg
@@ -186,23 +216,34 @@ class Forest(wiring.Component):
         nw, nl = self._walkers, self._lanes
         dual = nw == 2
         engines = []
+        # The write port registered: the engines want its inputs held a second cycle.
+        wq_tree = Signal.like(self.wr_tree, name="wq_tree")
+        wq_addr = Signal.like(self.wr_addr, name="wq_addr")
+        wq_data = Signal.like(self.wr_data, name="wq_data")
+        wq_bank, wq_en = Signal(name="wq_bank"), Signal(name="wq_en")
+        m.d.sync += wq_en.eq(self.wr_en)
+        with m.If(self.wr_en):
+            m.d.sync += [wq_tree.eq(self.wr_tree), wq_addr.eq(self.wr_addr),
+                         wq_bank.eq(self.wr_bank), wq_data.eq(self.wr_data)]
         for k, words in enumerate(self._words):
-            e = TreeEngine(cfg, words=words, walkers=nw * nl)
+            e = TreeEngine(cfg, words=words, walkers=nw * nl, banks=self._banks)
             m.submodules[f"engine_{k}"] = e
             engines.append(e)
-            m.d.comb += [e.wr_addr.eq(self.wr_addr), e.wr_data.eq(self.wr_data),
-                         e.wr_en.eq(self.wr_en & (self.wr_tree == k))]
+            m.d.comb += [e.wr_addr.eq(wq_addr), e.wr_bank.eq(wq_bank), e.wr_data.eq(wq_data),
+                         e.wr_en.eq(wq_en & (wq_tree == k))]
+        m.d.comb += self.overrun.eq(Cat(e.overrun for e in engines).any())
 
         sshape = sum_shape(shape_of(fx.leaf), cfg.n_trees)
         side = framed({"ok_x": 1, "ok_y": 1})
         in_lane = Signal(range(nl)) if nl > 1 else Const(0)
         out_lane = Signal(range(nl)) if nl > 1 else Const(0)
         move_o = ~self.o.valid | self.o.ready
-        idle, r_valid, r_x, r_y, r_side = [], [], [], [], []
+        idle, in_use, r_valid, r_x, r_y, r_side = [], [], [], [], [], []
         for lane in range(nl):
             sfx = "" if nl == 1 else f"_{lane}"
             walkers = [lane * nw + w for w in range(nw)]
             inp = Signal(forest_in_layout(cfg), name=f"inp{sfx}")
+            lbank = Signal(name=f"bank{sfx}")
             start = Signal(name=f"start{sfx}")
             lane_idle = Signal(name=f"idle{sfx}")
             if dual:
@@ -211,9 +252,12 @@ class Forest(wiring.Component):
             else:
                 chan = Signal(name=f"chan{sfx}")      # 0: x phase, 1: y phase
                 feats = [Mux(chan, inp.feat_y.as_value(), inp.feat_x.as_value())]
+            # A start in IDLE is the input transfer: the bank comes with the payload.
+            wbank = Mux(lane_idle, self.bank, lbank)
             for e in engines:
                 for w, j in enumerate(walkers):
-                    m.d.comb += [e.features[j].eq(feats[w]), e.start[j].eq(start)]
+                    m.d.comb += [e.features[j].eq(feats[w]), e.start[j].eq(start),
+                                 e.bank[j].eq(wbank)]
             busy = Cat(e.busy[j] for e in engines for j in walkers).any()
             sums = []
             for w, j in enumerate(walkers):
@@ -235,7 +279,7 @@ class Forest(wiring.Component):
                 with m.State("IDLE"):
                     m.d.comb += lane_idle.eq(1)
                     with m.If(accept):
-                        m.d.sync += inp.eq(self.i.payload)
+                        m.d.sync += [inp.eq(self.i.payload), lbank.eq(self.bank)]
                         if not dual:
                             m.d.sync += chan.eq(0)
                         m.d.comb += start.eq(1)
@@ -259,12 +303,15 @@ class Forest(wiring.Component):
             with m.Elif(collect):
                 m.d.sync += rv.eq(0)
             idle.append(lane_idle)
+            in_use.append(~lane_idle & (lbank == 0))
+            in_use.append(~lane_idle & (lbank == 1))
             r_valid.append(rv)
             r_x.append(rx)
             r_y.append(ry)
             r_side.append(rs)
 
-        m.d.comb += self.i.ready.eq(Array(idle)[in_lane])
+        m.d.comb += [self.i.ready.eq(Array(idle)[in_lane]),
+                     self.bank_busy.eq(Cat(Cat(in_use[0::2]).any(), Cat(in_use[1::2]).any()))]
         sel_valid = Signal()
         sel_x, sel_y = Signal(sshape), Signal(sshape)
         sel_side = Signal(side)
