@@ -7,7 +7,7 @@ JOBS    ?= 2
 
 export PYTHONHASHSEED := 0
 
-.PHONY: all venv verilog test regress eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
+.PHONY: all venv verilog formal test regress eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
         ablate sweep stages clean
 
 all: eval
@@ -22,6 +22,9 @@ $(STAMP): pyproject.toml
 
 verilog: $(STAMP)
 	$(PY) -m tauflow.rtl.emit --out build/verilog
+
+formal: $(STAMP)
+	$(PY) formal/prove.py
 
 test: $(STAMP)
 	$(PY) -m pytest -n $(JOBS) -m "not slow" tests

@@ -37,9 +37,19 @@ warnings.filterwarnings("error", module=r"tauflow\.")
 
 
 def pauses(kind: str, seed: int):
-    """Pause generator: ``periodic`` 3 on / 2 off, ``random`` seeded p = 0.3."""
+    """Pause generator: ``periodic`` 3 on / 2 off, ``random`` seeded p = 0.3, ``long``
+    (result sink only; the others random) runs of 2000 to 6000 paused cycles between
+    runs of 200 to 1000 ready ones."""
     if kind == "periodic":
         return itertools.cycle([False, False, False, True, True])
+    if kind == "long":
+        rng = random.Random(seed)
+
+        def gen():
+            while True:
+                yield from [True] * rng.randint(2000, 6000)
+                yield from [False] * rng.randint(200, 1000)
+        return gen()
     rng = random.Random(seed)
     return (rng.random() < 0.3 for _ in itertools.count())
 
@@ -65,13 +75,14 @@ class TB:
                               dut.clk, dut.rst, size=d["ram_bytes"])
         if d["pause"] != "none":
             s = d["seed"]
-            self.src.set_pause_generator(pauses(d["pause"], s))
+            other = "random" if d["pause"] == "long" else d["pause"]
+            self.src.set_pause_generator(pauses(other, s))
             self.sink.set_pause_generator(pauses(d["pause"], s + 1))
             if self.ram is not None:
                 for k, ch in enumerate((self.ram.write_if.aw_channel, self.ram.write_if.w_channel,
                                         self.ram.write_if.b_channel, self.ram.read_if.ar_channel,
                                         self.ram.read_if.r_channel)):
-                    ch.set_pause_generator(pauses(d["pause"], s + 2 + k))
+                    ch.set_pause_generator(pauses(other, s + 2 + k))
 
     async def _count(self):
         while True:

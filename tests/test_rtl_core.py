@@ -315,3 +315,16 @@ def test_core_register_traffic_while_streaming():
     for op, o, resp in res["resps"]:
         assert resp == (0 if o in mapped else 2), (op, hex(o), resp)
     assert len(res["resps"]) == len(during)
+
+
+def test_core_long_backpressure():
+    """The result sink stalls for thousands of cycles at a time (input and external
+    memory paused at random too): nothing lost, duplicated or reordered; the input is
+    held off, not dropped."""
+    cfg, forest = small_forest()
+    frames = frames_of("looming", cfg, cfg.nt + 1, 32, 40)
+    build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
+    res, want, shape, off = run_core(cfg, forest, frames, build, pause="long", seed=12)
+    check(cfg, build, res, want, shape, len(frames))
+    assert res["regs"][str(off["FRAMES_IN"])][0] == len(frames)
+    assert res["regs"][str(off["STATUS"])] == [0, 0]
