@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from amaranth.hdl import Cat, Module, Signal, signed, unsigned
+from amaranth.hdl import Cat, Const, Module, Signal, signed, unsigned
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -62,9 +62,9 @@ def registers(cfg: Config, build: Build, width: int, height: int) -> list[Reg]:
                 "format); change between frames"),
         Reg("THRESHOLD_HI", 0x14, "rw", max(1, thr - 32), init=code >> 32,
             doc="energy threshold code, bits above 31"),
-        Reg("STATUS", 0x18, "w1c", 5,
+        Reg("STATUS", 0x18, "w1c", 6,
             doc="sticky: short line | long line << 1 | early sof << 2 | stray pixels << 3"
-                " | frame-store bus error << 4; write 1 to clear"),
+                " | frame-store bus error << 4 | forest write dropped << 5; write 1 to clear"),
         Reg("FRAMES_IN", 0x1C, "ro", 32, doc="frames begun at the input since reset"),
         Reg("FRAMES_OUT", 0x20, "ro", 32, doc="frames begun at the output since reset"),
         Reg("MALFORMED", 0x24, "ro", 32, doc="malformations found since reset"),
@@ -73,7 +73,15 @@ def registers(cfg: Config, build: Build, width: int, height: int) -> list[Reg]:
         Reg("FOREST_DATA_LO", 0x2C, "rw", 32, doc="node word bits 31..0"),
         Reg("FOREST_DATA_HI", 0x30, "wo", max(1, word - 32),
             doc=f"node word bits {word - 1}..32; writing it writes the {word}-bit word "
-                "(write only while no video streams)"),
+                + ("into the inactive bank if FOREST_STATUS.writable, else drops it "
+                   "(STATUS bit 5)" if build.forest_banks == 2
+                   else "(write only while no video streams)")),
+        Reg("FOREST_CTRL", 0x34, "wo", 1,
+            doc="write 1: commit; the inactive bank (the forest written) becomes active at "
+                "the first pixel of the next frame (FOREST_STATUS.pending until then)"),
+        Reg("FOREST_STATUS", 0x38, "ro", 4,
+            doc="commit pending | active bank << 1 | writable << 2 | overrun << 3 (sticky "
+                "until reset: a walk cut after max_depth + 1 levels, corrupt forest, leaf 0)"),
     ]
 
 
@@ -165,14 +173,18 @@ class Core(wiring.Component):
         err = p.frame_error.as_value()
         with m.If(err != 0):
             m.d.sync += malformed.eq(malformed + 1)
-        ddr_err = p.ddr_error if b.frame_store == "ddr" else 0
+        ddr_err = p.ddr_error if b.frame_store == "ddr" else Const(0, 1)
         m.d.comb += [r.FRAMES_IN.eq(frames_in), r.FRAMES_OUT.eq(frames_out),
-                     r.MALFORMED.eq(malformed), r.STATUS_set.eq(Cat(err, ddr_err))]
+                     r.MALFORMED.eq(malformed),
+                     r.STATUS_set.eq(Cat(err, ddr_err, p.forest_dropped)),
+                     r.FOREST_STATUS.eq(Cat(p.forest_pending, p.forest_bank,
+                                            p.forest_writable, p.forest_overrun))]
         # Run-time settings.
         m.d.comb += [
             p.threshold.eq(Cat(r.THRESHOLD_LO, r.THRESHOLD_HI)),
             p.wr_addr.eq(r.FOREST_ADDR[:16]), p.wr_tree.eq(r.FOREST_ADDR[16:]),
             p.wr_data.eq(Cat(r.FOREST_DATA_LO, r.FOREST_DATA_HI)),
             p.wr_en.eq(r.FOREST_DATA_HI_we),
+            p.forest_commit.eq(r.FOREST_CTRL_we & r.FOREST_CTRL[0]),
         ]
         return m

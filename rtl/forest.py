@@ -112,6 +112,13 @@ class Forest(wiring.Component):
     (rounding half up once) and saturates them to ``cfg.fx.flow``, exactly as
     :meth:`tauflow.model.fixed.FixedModel.speed_codes`.
 
+    Double buffering (``banks=2``): every node memory holds two banks, each pixel walks
+    the bank ``bank`` gave at its input transfer (carried with it through its lane), and
+    the write port writes any bank while pixels walk the other, without delaying them.
+    A host loads a new forest into the bank no pixel uses and switches ``bank`` at the
+    pixel the forest is to start with (a frame's first): pixels before it keep the old
+    forest, pixels from it on use the new one, in every lane.
+
     Timing (cycles; ``dx``, ``dy``: the most split nodes any tree visits for the pixel's
     x, y features; a lane walks ``T = 2 (dx + 1) + 2 (dy + 1)`` cycles with one walker,
     ``2 (max(dx, dy) + 1)`` with two): with one lane a pixel is accepted when the stage

@@ -37,7 +37,9 @@ class Build:
     ``spatial_cycles``, ``feature_cycles``: cycles per pixel asked of the spatial and
     feature stages (they size their banks); ``walkers``: forest walks per tree at once
     (x then y, or both); ``lanes``: pixels in the forest at once (node memories
-    replicated, :class:`~.forest.Forest`);
+    replicated, :class:`~.forest.Forest`); ``forest_banks``: 2 double-buffers the node
+    memories (a new forest is written into the inactive bank while the video streams and
+    committed at a frame boundary), 1 writes in place (only while no video streams);
     ``frame_store``: ``"onchip"`` (block RAM) or ``"ddr"`` (AXI4 master);
     ``downsample``: 1, 2 or 4 (camera frames that much larger than the core's);
     ``debug``: results carry ``vx``, ``vy``, ``div_s`` too; ``clock_mhz``: the clock the
@@ -51,6 +53,7 @@ class Build:
     feature_cycles: int = 60
     walkers: int = 1
     lanes: int = 1
+    forest_banks: int = 2
     #: External memory by default: on-chip, the 320x240 history (12.9 Mbit) and the
     #: spatial line buffers (7.4 Mbit) would not fit an XC7Z045's 19.6 Mbit of block RAM.
     frame_store: str = "ddr"
@@ -64,11 +67,12 @@ class Build:
 
 
 #: The named builds: ``default`` for 320 x 240 at 30 fps at 150 MHz (at most 65 cycles
-#: per pixel), ``fast`` for 640 x 480 at 60 fps at 200 MHz (at most 10.8).
+#: per pixel), ``fast`` for 640 x 480 at 60 fps at 200 MHz (at most 10.8; its three node
+#: memory copies per tree are not double-buffered, to save 3.4 Mbit of block RAM).
 BUILDS = {
     "default": Build(),
     "fast": Build(name="fast", dog_mults=25, temporal_mults=128, spatial_cycles=8,
-                  feature_cycles=8, walkers=2, lanes=3, clock_mhz=200.0),
+                  feature_cycles=8, walkers=2, lanes=3, forest_banks=1, clock_mhz=200.0),
 }
 
 
@@ -116,7 +120,16 @@ class Pipeline(wiring.Component):
         sees a frame's first pixel about ``dog_size // 2 + ns // 2`` lines after the
         input does), never within a frame.
     wr_tree, wr_addr, wr_data, wr_en : In
-        Node memory write port (:class:`~.forest.Forest`).
+        Node memory write port (:class:`~.forest.Forest`): with two banks it writes the
+        inactive one, and only while ``forest_writable`` (else the word is dropped and
+        ``forest_dropped`` pulses).
+    forest_commit : In(1)
+        One cycle: the bank written becomes active at the first pixel of the next frame
+        that enters the forest stage (``forest_pending`` until then).
+    forest_pending, forest_bank, forest_writable, forest_overrun, forest_dropped : Out(1)
+        Commit waiting; the active bank; the inactive bank may be written; sticky: a
+        walk was cut after ``max_depth + 1`` levels (a corrupt forest, leaf 0); a write
+        was dropped this cycle.
     frame_error : Out(FrameError)
         The framer's report, one cycle per malformation.
     frame_in, frame_out : Out(1)
@@ -140,6 +153,9 @@ class Pipeline(wiring.Component):
             "wr_addr": In(unsigned(ceil_log2(node_depth(cfg)))),
             "wr_data": In(unsigned(node_word_bits(cfg))),
             "wr_en": In(1),
+            "forest_commit": In(1),
+            "forest_pending": Out(1), "forest_bank": Out(1), "forest_writable": Out(1),
+            "forest_overrun": Out(1), "forest_dropped": Out(1),
             "frame_error": Out(FrameError),
             "frame_in": Out(1),
             "frame_out": Out(1),
@@ -185,7 +201,8 @@ class Pipeline(wiring.Component):
         m.submodules.spatial = sp = SpatialEnergy(cfg=cfg, width=w, height=h,
                                                   cycles=b.spatial_cycles)
         m.submodules.features = ft = Features(cfg=cfg, cycles=b.feature_cycles)
-        m.submodules.forest = fo = Forest(cfg, self._qforest, walkers=b.walkers, lanes=b.lanes)
+        m.submodules.forest = fo = Forest(cfg, self._qforest, walkers=b.walkers, lanes=b.lanes,
+                                          banks=b.forest_banks)
         m.submodules.divergence = dv = Divergence(cfg=cfg, width=w, height=h)
         m.submodules.smooth = sm = Smooth(cfg=cfg, width=w, height=h)
         m.submodules.lut = lut = TtcLut(cfg=cfg, cal=self._cal)
@@ -211,7 +228,26 @@ class Pipeline(wiring.Component):
         with m.If(take_sof):
             m.d.sync += thr_live.eq(self.threshold)
         m.d.comb += [fo.wr_tree.eq(self.wr_tree), fo.wr_addr.eq(self.wr_addr),
-                     fo.wr_data.eq(self.wr_data), fo.wr_en.eq(self.wr_en)]
+                     fo.wr_data.eq(self.wr_data), self.forest_overrun.eq(fo.overrun)]
+        # Forest double buffer: pixels walk the active bank, the write port writes the
+        # other.  A commit flips them at the first pixel of the next frame entering the
+        # forest (the Forest latches the bank per pixel: pixels in flight keep theirs).
+        if b.forest_banks == 2:
+            active, pending = Signal(), Signal()
+            flip = pending & fo.i.payload.sof
+            inactive_busy = Mux(active, fo.bank_busy[0], fo.bank_busy[1])
+            writable = ~pending & ~inactive_busy
+            m.d.comb += [fo.bank.eq(active ^ flip), fo.wr_bank.eq(~active),
+                         fo.wr_en.eq(self.wr_en & writable),
+                         self.forest_dropped.eq(self.wr_en & ~writable),
+                         self.forest_pending.eq(pending), self.forest_bank.eq(active),
+                         self.forest_writable.eq(writable)]
+            with m.If(self.forest_commit):
+                m.d.sync += pending.eq(1)
+            with m.If(fo.i.valid & fo.i.ready & flip):      # flip wins over a commit
+                m.d.sync += [active.eq(~active), pending.eq(0)]
+        else:
+            m.d.comb += [fo.wr_en.eq(self.wr_en), self.forest_writable.eq(1)]
 
         # Border mask between the forest and the divergence: position of the beat.
         bx, by = Signal(range(w)), Signal(range(h))

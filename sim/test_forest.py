@@ -7,6 +7,13 @@ expected ``vx``, ``vy`` and the stage's exact ``interval`` and ``latency`` per s
 ``stall_scale`` (:meth:`~tauflow.sim.streams.Stall.named`).
 ``forest_rewrite`` also takes ``wr_tree``, ``wr_words`` (the new tree's node words) and
 ``vx2``, ``vy2``, ``interval2``, ``latency2`` (expected with the new tree).
+``forest_banks`` (a ``banks=2`` build, ``tests/test_rtl_forest_banks.py``) also takes
+``bank`` ``(n,)`` (each pixel's, driven with its beat), ``phases`` (list of ``bank``,
+``after``, ``wait_free``, ``deadline``: once ``after`` pixels have been taken, and with
+``wait_free`` once ``bank_busy`` shows the bank free, write the rows ``(tree, addr,
+word)`` of ``wr_<phase>`` into ``bank``, ``wr_en`` every ``write_gaps`` cycles at random;
+the phase must end 3 cycles before pixel ``deadline`` is taken), ``overrun`` (its
+expected value at the end) and ``vx``, ``vy``, ``interval``, ``latency`` per pixel.
 
 Result (:func:`tauflow.sim.runner.save_result`): ``cycles_per_pixel``, the mean cycles
 between input transfers of the first stream (the measured steady state, lane fill
@@ -15,9 +22,11 @@ excluded: it counts from the first transfer), and the list ``streams`` of every 
 
 from __future__ import annotations
 
+import random
+
 import cocotb
 import numpy as np
-from cocotb.triggers import RisingEdge
+from cocotb.triggers import ClockCycles, FallingEdge, RisingEdge
 
 from tauflow.model.config import Config
 from tauflow.rtl.layouts import flow_layout, forest_in_layout
@@ -40,6 +49,8 @@ class TB:
         dut.wr_tree.value = 0
         dut.wr_addr.value = 0
         dut.wr_data.value = 0
+        dut.wr_bank.value = 0
+        dut.bank.value = 0
         self.cycles_per_pixel = []
 
     def beats(self):
@@ -115,4 +126,61 @@ async def forest_rewrite(dut):
     await tb.stream(d["vx"], d["vy"], d["interval"], d["latency"])
     await tb.write_tree(int(d["wr_tree"]), d["wr_words"])
     await tb.stream(d["vx2"], d["vy2"], d["interval2"], d["latency2"])
+    tb.save()
+
+
+async def drive_bank(tb, bank):
+    """``bank`` of the beat on offer: beat ``len(src.cycles)`` (set at the falling edge,
+    after the source has counted the transfers of the rising one)."""
+    dut, src = tb.dut, tb.src
+    while True:
+        await FallingEdge(dut.clk)
+        k = len(src.cycles)
+        if k < len(bank):
+            dut.bank.value = int(bank[k])
+
+
+async def write_phases(tb, d, done):
+    dut, src = tb.dut, tb.src
+    rng = random.Random(d["seed"])
+    lo, hi = d["write_gaps"]
+    for p, ph in enumerate(d["phases"]):
+        while len(src.cycles) < ph["after"]:
+            await RisingEdge(dut.clk)
+        if ph["wait_free"]:
+            while True:
+                await FallingEdge(dut.clk)
+                if not (int(dut.bank_busy.value) >> ph["bank"]) & 1:
+                    break
+        for tree, addr, word in d[f"wr_{p}"]:
+            await RisingEdge(dut.clk)
+            dut.wr_bank.value = ph["bank"]
+            dut.wr_tree.value = int(tree)
+            dut.wr_addr.value = int(addr)
+            dut.wr_data.value = int(word)
+            dut.wr_en.value = 1
+            await FallingEdge(dut.clk)
+            cyc = src.cycle()               # the rising edge ending the wr_en cycle
+            await RisingEdge(dut.clk)
+            dut.wr_en.value = 0
+            await ClockCycles(dut.clk, rng.randint(lo, hi) - 2)
+        done.append(cyc)
+
+
+@cocotb.test()
+async def forest_banks(dut):
+    d = load_data()
+    await clock_reset(dut)
+    tb = TB(dut, d)
+    done = []
+    cocotb.start_soon(drive_bank(tb, d["bank"]))
+    writer = cocotb.start_soon(write_phases(tb, d, done))
+    assert int(dut.overrun.value) == 0
+    await tb.stream(d["vx"], d["vy"], d["interval"], d["latency"])
+    await writer
+    for ph, end in zip(d["phases"], done):
+        assert tb.src.cycles[ph["deadline"]] >= end + 3, "a write phase ended too late"
+    await ClockCycles(dut.clk, 4)
+    assert int(dut.overrun.value) == d["overrun"]
+    assert int(dut.bank_busy.value) == 0
     tb.save()

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tauflow.model import fixed
+from tauflow.model import fixed, train
 from tauflow.model.fixed import FixedModel
 from tauflow.rtl import core as core_mod
 from tauflow.rtl.core import ID, Core, out_layout, registers
@@ -58,7 +58,7 @@ def run_core(cfg, forest, frames, build, *, pause="none", seed=1, writes=(), deb
     dut = Core(cfg=cfg, qforest=model.qforest, cal=model.cal, width=w, height=h, build=build)
     off = offsets(cfg, build)
     reads = [off[k] for k in ("ID", "VERSION", "FRAME_SIZE", "BUILD", "STATUS", "FRAMES_IN",
-                              "FRAMES_OUT", "MALFORMED", "THRESHOLD_LO")] + [0xFC]
+                              "FRAMES_OUT", "MALFORMED", "THRESHOLD_LO", "FOREST_STATUS")] + [0xFC]
     nb = out_layout(cfg, build.debug).size // 8
     ram = 0
     if build.frame_store == "ddr":
@@ -328,3 +328,44 @@ def test_core_long_backpressure():
     check(cfg, build, res, want, shape, len(frames))
     assert res["regs"][str(off["FRAMES_IN"])][0] == len(frames)
     assert res["regs"][str(off["STATUS"])] == [0, 0]
+
+
+def test_core_forest_rewritten_while_streaming():
+    """A new forest written through AXI4-Lite while the video streams (into the inactive
+    bank), then committed: the results switch from the old forest's to the new one's at
+    a frame boundary, never within a frame, at the first frame after the commit."""
+    cfg, forest = small_forest()
+    forest_b = train.train_forest(cfg, seed=5, jobs=1, progress=False)
+    qb = FixedModel(cfg, forest_b).qforest
+    h, w = 32, 40
+    frames = frames_of("looming", cfg, cfg.nt + 5, h, w)
+    off = offsets(cfg, QUICK)
+    k = (cfg.nt + 1) * h + 3                          # early in frame nt + 1
+    during = []
+    for t, words in enumerate(qb.words()):
+        for a, word in enumerate(words):
+            during += [[k, "w", off["FOREST_ADDR"], a | t << 16],
+                       [k, "w", off["FOREST_DATA_LO"], word & 0xFFFFFFFF],
+                       [k, "w", off["FOREST_DATA_HI"], word >> 32]]
+    during += [[k, "r", off["FOREST_STATUS"], 0], [k, "w", off["FOREST_CTRL"], 1],
+               [k, "r", off["FOREST_STATUS"], 0]]
+    build = QUICK.replace(debug=True)
+    res, old, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=13,
+                                  during=during)
+    new, _ = expected(cfg, forest_b, frames, True)
+    got = np.array([int(x, 16) for x in res["beats"]], dtype=object).reshape(len(frames), -1)
+    e_old = pack(cfg, True, old).reshape(len(frames), -1)
+    e_new = pack(cfg, True, new).reshape(len(frames), -1)
+    which = []
+    for j in range(cfg.nt - 1, len(frames)):
+        is_old, is_new = np.array_equal(got[j], e_old[j]), np.array_equal(got[j], e_new[j])
+        assert is_old != is_new, f"frame {j}: {'both' if is_old else 'neither'} forest's"
+        which.append("new" if is_new else "old")
+    first = cfg.nt - 1 + which.index("new")
+    assert which == ["old"] * (first - cfg.nt + 1) + ["new"] * (len(frames) - first)
+    assert first in (cfg.nt + 1, cfg.nt + 2), f"switch at frame {first}"
+    regs = res["regs"]
+    status = regs[str(off["STATUS"])][0]
+    assert status == 0, f"STATUS {status:#x} (bit 5: a node word was dropped)"
+    assert regs[str(off["FOREST_STATUS"])][0] & 0b1011 == 0b0010   # bank 1, no overrun
+    assert all(r[2] == 0 for r in res["resps"])

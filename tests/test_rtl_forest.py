@@ -471,8 +471,10 @@ def test_forest_worst_case_throughput():
     assert steady == pytest.approx(cpp) and latency.max() == lat
     row = next(r for r in stages.table(cfg, 640, 480, "fast") if r["stage"].startswith("forest"))
     assert row["cycles"] == round(cpp, 2)
-    assert row["bits"] == Forest.memory_bits(cfg, walkers=walkers, lanes=lanes) == \
-        3 * Forest.memory_bits(cfg)
+    banks = b.forest_banks
+    assert row["bits"] == Forest.memory_bits(cfg, walkers=walkers, lanes=lanes,
+                                             banks=banks) == \
+        3 * banks * Forest.memory_bits(cfg)
 
 
 def test_stages_fast_build_meets_budget(capsys):

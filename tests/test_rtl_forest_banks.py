@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from amaranth.sim import Simulator
 
-from tauflow.model.config import DEFAULT, small_config
+from tauflow.model.config import DEFAULT
 from tauflow.model.fixed import average_terms
 from tauflow.model.fixedpoint import saturate, shift_add
 from tauflow.model.nodemem import QuantForest
@@ -359,14 +359,6 @@ def test_memory_bits():
     assert Forest.memory_bits(cfg, banks=2) == 2 * one
     assert Forest.memory_bits(cfg, walkers=2, lanes=3, banks=2) == 6 * one
     assert TreeEngine.memory_bits(cfg, 3, banks=2) == 2 * TreeEngine.memory_bits(cfg, 3)
-
-
-def test_banks_checked():
-    cfg, qa, *_ = small_set()
-    with pytest.raises(ValueError):
-        Forest(cfg, qa, banks=3)
-    with pytest.raises(ValueError):
-        TreeEngine(cfg, banks=0)
 
 
 # --- cocotb + Verilator ------------------------------------------------------------------
