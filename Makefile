@@ -7,7 +7,7 @@ JOBS    ?= 2
 
 export PYTHONHASHSEED := 0
 
-.PHONY: all venv verilog formal test regress eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
+.PHONY: all venv verilog formal notebook test regress eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
         ablate sweep stages clean
 
 all: eval
@@ -22,6 +22,9 @@ $(STAMP): pyproject.toml
 
 verilog: $(STAMP)
 	$(PY) -m tauflow.rtl.emit --out build/verilog
+
+notebook: $(STAMP)
+	$(PY) notebooks/run.py
 
 formal: $(STAMP)
 	$(PY) formal/prove.py

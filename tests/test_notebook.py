@@ -4,8 +4,9 @@ The notebook is executed headless exactly as ``make notebook`` does
 (``notebooks/run.py`` in a subprocess, its own Jupyter folders, a kernel of this
 interpreter): every cell must run, which includes its assertion that the RTL (the
 small-configuration core under Verilator) and the fixed-point model agree on every
-result beat.  About two minutes on the 2-core machine when it is otherwise idle
-(Verilator build of the small core included; reused while its Verilog is unchanged).
+result beat.  Run time: see ``notebooks/README.md`` (a few minutes on the 2-core
+machine, the Verilator build of the small core included; that build is reused while
+the core's Verilog is unchanged).
 Also: the notebook is kept without outputs, and a failing cell gives exit status 1 and
 a one-line error naming the cell.
 """
