@@ -49,7 +49,10 @@ class Build:
     name: str = "default"
     dog_mults: int = 1
     temporal_mults: int = 2
-    spatial_cycles: int = 58
+    #: 44, not the 58 that the stage's steady state alone would allow: the whole core,
+    #: simulated, also spends about 94 rows of the spatial stage's cycles per frame on
+    #: its line windows' fill and drain (``make report``), so 58 gave 80.8 cycles/pixel.
+    spatial_cycles: int = 44
     feature_cycles: int = 60
     walkers: int = 1
     lanes: int = 1
