@@ -7,7 +7,7 @@ JOBS    ?= 2
 
 export PYTHONHASHSEED := 0
 
-.PHONY: all venv verilog formal notebook test regress eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
+.PHONY: all venv verilog formal notebook report report-sweep test regress eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
         ablate sweep stages clean
 
 all: eval
@@ -22,6 +22,12 @@ $(STAMP): pyproject.toml
 
 verilog: $(STAMP)
 	$(PY) -m tauflow.rtl.emit --out build/verilog
+
+report: $(STAMP)
+	$(PY) -m tauflow.rtl.report --out build/report --sim-size 320x96
+
+report-sweep: $(STAMP)
+	$(PY) -m tauflow.rtl.report sweep --out build/report
 
 notebook: $(STAMP)
 	$(PY) notebooks/run.py

@@ -230,6 +230,9 @@ def _stub(text: str) -> str:
 MAX_PART = 4_000_000
 
 
+_DATA = re.compile(r"(?:parameter|connect) \\(?:DATA|INIT) \d+'[01xz]+")
+
+
 def stage_sources(text: str, top: str = TOP, max_part: int = MAX_PART) -> dict[str, str]:
     """The core's RTLIL cut into separately synthesisable parts: each direct submodule
     of ``<top>.pipeline`` (with its own submodules), every other direct submodule of
@@ -253,7 +256,9 @@ def stage_sources(text: str, top: str = TOP, max_part: int = MAX_PART) -> dict[s
     def cut(root):
         body = "".join(mods[n] for n in under(root))
         kids = children(root)
-        if len(body) <= max_part or not kids:
+        # Memory contents (one long constant each) cost Yosys little: not counted.
+        size = len(body) - sum(len(m) for m in _DATA.findall(body))
+        if size <= max_part or not kids:
             parts[root] = body
             return
         for k in kids:
@@ -289,6 +294,18 @@ def _yosys_version() -> str:
         return "?"
 
 
+_PORT_ID = re.compile(r"\\port\$(\d+)\$")
+
+
+def canonical(text: str) -> str:
+    """``text`` with Amaranth's design-wide port numbers (``\\port$24648$0``)
+    renumbered in order of appearance: a stage's netlist then reads the same in every
+    core it is part of.  For the cache key only; Yosys reads ``text`` itself."""
+    seen: dict[str, int] = {}
+    return _PORT_ID.sub(lambda m: f"\\port${seen.setdefault(m.group(1), len(seen))}$",
+                        text)
+
+
 def synthesize(text: str, *, top: str, name: str, cache: Path = OUT / "synth",
                timeout: float | None = None) -> dict:
     """Synthesise RTLIL ``text`` (top module ``top``) with :data:`SCRIPT` in
@@ -296,9 +313,11 @@ def synthesize(text: str, *, top: str, name: str, cache: Path = OUT / "synth",
     a finished run of the same hash is read back instead.  Returns ``cells``,
     ``resources``, ``lut_depth`` (longest LUT chain), ``seconds`` (of the Yosys run
     that made it), ``hash``, ``dir``, ``cached``."""
-    key = hashlib.sha256((SCRIPT + top + _yosys_version() + "\0" + text).encode()).hexdigest()[:16]
+    key = hashlib.sha256((SCRIPT + top + _yosys_version() + "\0" + canonical(text)).encode()
+                         ).hexdigest()[:16]
     d = Path(cache) / f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', name)[:60]}-{key}"
-    done = d / "result.json"
+    # The same netlist under another name (a part shared by two builds) is the same run.
+    done = next((p for p in sorted(Path(cache).glob(f"*-{key}/result.json"))), d / "result.json")
     if done.exists():
         res = json.loads(done.read_text())
         res["resources"] = resources(res["cells"])
@@ -352,7 +371,13 @@ def synthesize_core(text: str, *, name: str, route: str = DEFAULT_ROUTE,
             src_, top_ = src, TOP
         else:
             src_, top_ = src.replace(part.removesuffix("/glue"), "@part"), "\\@part"
-        r = synthesize(src_, top=top_, name=f"{name}-{short}", timeout=timeout)
+        try:
+            r = synthesize(src_, top=top_, name=f"{name}-{short}", timeout=timeout)
+        except RuntimeError:
+            if part == "glue":
+                raise
+            # Yosys 0.70's ABC9 reintegration asserts on some renamed parts: their own names.
+            r = synthesize(src, top=part_top(part), name=f"{name}-{short}", timeout=timeout)
         log(f"  synthesis {name} / {short}: {r['seconds']:.0f} s"
             f"{' (cached)' if r['cached'] else ''}; LUT {r['resources']['LUT']}, "
             f"FF {r['resources']['FF']}, DSP {r['resources']['DSP48E1']}, "
@@ -485,7 +510,7 @@ def frame_cycles(cfg, build, width: int, height: int, fill_rows: float) -> float
     pixel times ``width * height``, plus the spatial stage's line-window fill and drain,
     ``fill_rows`` rows of ``width`` pixels at its cycles per pixel, once per frame."""
     c = stage_cycles(cfg, build, width, height)
-    return max(c.values()) * width * height + c["spatial"] * width * fill_rows
+    return max(c.values()) * width * (height + fill_rows)
 
 
 def frame_rates(cfg, build, sim: dict, fast=None) -> dict:
@@ -504,7 +529,7 @@ def frame_rates(cfg, build, sim: dict, fast=None) -> dict:
     w0, h0 = sim["width"], sim["height"]
     cpf = float(np.mean(sim["cycles_per_frame"]))
     c = stage_cycles(cfg, build, w0, h0)
-    fill = cpf / (c["spatial"] * w0) - h0 if max(c.values()) == c["spatial"] else 22.3
+    fill = cpf / (max(c.values()) * w0) - h0
     hz = build.clock_mhz * 1e6
     rows = []
     for (W, H), f in (((320, 240), 1), ((640, 480), 2), ((1280, 720), 4)):
@@ -1037,8 +1062,11 @@ def main(argv=None) -> int:
                    help=f"synthesis route (default {DEFAULT_ROUTE})")
     p.add_argument("--frames", type=int, default=3, help="frames to simulate (default 3)")
     p.add_argument("--no-sim", action="store_true", help="skip the simulation")
-    p.add_argument("--sim-size", default=None,
-                   help="simulated core frame WxH (default: the report's 320x240)")
+    p.add_argument("--sim-size", default="320x96",
+                   help="simulated core frame WxH (default 320x96: the full line length, "
+                        "so the same per-frame fill and latency, at 40%% of the "
+                        "simulation time; the 320x240 figures follow from the measured "
+                        "fill, see frame_rates)")
     p.add_argument("--store", choices=["ddr", "onchip", "both"], default="both",
                    help="frame store(s) of the report's rows (default both)")
     p.add_argument("--images", type=int, help="sweep: first N Table 1 images only")

@@ -220,7 +220,7 @@ def test_frame_rates_arithmetic():
     from tauflow.rtl.pipeline import BUILDS
     b = BUILDS["default"].replace(frame_store="onchip")
     st = R.stage_cycles(DEFAULT, b, 320, 240)
-    c = st["spatial"]
+    c = max(st.values())
     cpf = round(c * 320 * (240 + 22.0))
     sim = {"width": 320, "height": 240, "cycles_per_frame": [cpf, cpf]}
     fr = R.frame_rates(DEFAULT, b, sim, fast=BUILDS["fast"])
