@@ -270,10 +270,12 @@ def test_chain_flow_to_ttc_amaranth(flow_bits):
             return m
 
     vx, vy, ox, oy = random_flow(cfg, (2, h, w), seed=15, p_valid=0.98)
-    # frame 0: div2 growing from 0 to about 20 codes across the frame (TTC 5 s .. 0.5 s)
+    # frame 0: divergence growing across the frame (TTC 5 s .. 0.5 s): div2 from 0 to
+    # about 20 codes at 7 fractional bits of flow, scaled to the format's.
     xx = np.arange(w)[None, :].repeat(h, 0)
     noise = np.random.default_rng(3).integers(-1, 2, (2, h, w))
-    vx[0] = np.rint(5.0 * xx**2 / w).astype(np.int64) + noise[0]
+    scale = 2.0 ** (cfg.fx.flow.frac - 7)
+    vx[0] = np.rint(5.0 * scale * xx**2 / w).astype(np.int64) + noise[0]
     vy[0] = noise[1]
     beats = frame_beats({"vx": vx, "vy": vy, "ok_x": ox, "ok_y": oy}, (h, w), 2)
     assert_fits(flow_layout(cfg), beats)
