@@ -256,6 +256,24 @@ def test_core_reset_mid_frame():
     assert res["regs"][str(off["FRAMES_IN"])][0] == len(after)
 
 
+def switch_point(cfg, res, old: dict, new: dict, n: int) -> tuple[int, list[str]]:
+    """Classify each whole-window frame of ``res`` as the ``old`` or the ``new``
+    settings' model results ("both" where they agree); assert every frame is one of the
+    two and that old never follows new; return the first new frame and the classes."""
+    got = np.array([int(x, 16) for x in res["beats"]], dtype=object).reshape(n, -1)
+    e_old = pack(cfg, True, old).reshape(n, -1)
+    e_new = pack(cfg, True, new).reshape(n, -1)
+    which = []
+    for j in range(cfg.nt - 1, n):
+        is_old, is_new = np.array_equal(got[j], e_old[j]), np.array_equal(got[j], e_new[j])
+        assert is_old or is_new, f"frame {j} is neither setting's: split within a frame"
+        which.append("both" if is_old and is_new else "old" if is_old else "new")
+    assert "new" in which, "the new setting never took effect"
+    first = cfg.nt - 1 + which.index("new")
+    assert "old" not in which[first - cfg.nt + 1:], "old results after new ones"
+    return first, which
+
+
 def test_core_threshold_changes_at_a_frame_boundary():
     """A threshold written while the video streams changes the results from one frame
     on, never within a frame: every frame equals either the old threshold's model or the
@@ -273,19 +291,7 @@ def test_core_threshold_changes_at_a_frame_boundary():
     res, old, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=6,
                                   during=during)
     new, _ = expected(cfg2, forest, frames, True)
-    got = np.array([int(x, 16) for x in res["beats"]], dtype=object).reshape(len(frames), -1)
-    e_old = pack(cfg, True, old).reshape(len(frames), -1)
-    e_new = pack(cfg, True, new).reshape(len(frames), -1)
-    which = []
-    for j in range(cfg.nt - 1, len(frames)):
-        is_old, is_new = np.array_equal(got[j], e_old[j]), np.array_equal(got[j], e_new[j])
-        assert is_old or is_new, f"frame {j} is neither threshold's: split within a frame"
-        which.append("new" if is_new and not is_old else "old" if is_old and not is_new else "both")
-    firsts = [j for j, x in enumerate(which, start=cfg.nt - 1) if x == "new"]
-    assert firsts, "the new threshold never took effect"
-    k = firsts[0]
-    assert all(x != "new" for x in which[:k - cfg.nt + 1])
-    assert all(x != "old" for x in which[k - cfg.nt + 1:])
+    k, _ = switch_point(cfg, res, old, new, len(frames))
     assert k in (cfg.nt + 1, cfg.nt + 2), f"switch at frame {k}"
 
 
@@ -353,16 +359,8 @@ def test_core_forest_rewritten_while_streaming():
     res, old, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=13,
                                   during=during)
     new, _ = expected(cfg, forest_b, frames, True)
-    got = np.array([int(x, 16) for x in res["beats"]], dtype=object).reshape(len(frames), -1)
-    e_old = pack(cfg, True, old).reshape(len(frames), -1)
-    e_new = pack(cfg, True, new).reshape(len(frames), -1)
-    which = []
-    for j in range(cfg.nt - 1, len(frames)):
-        is_old, is_new = np.array_equal(got[j], e_old[j]), np.array_equal(got[j], e_new[j])
-        assert is_old != is_new, f"frame {j}: {'both' if is_old else 'neither'} forest's"
-        which.append("new" if is_new else "old")
-    first = cfg.nt - 1 + which.index("new")
-    assert which == ["old"] * (first - cfg.nt + 1) + ["new"] * (len(frames) - first)
+    first, which = switch_point(cfg, res, old, new, len(frames))
+    assert "both" not in which, "the two forests should differ on every frame"
     assert first in (cfg.nt + 1, cfg.nt + 2), f"switch at frame {first}"
     regs = res["regs"]
     status = regs[str(off["STATUS"])][0]
