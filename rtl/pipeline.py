@@ -21,7 +21,7 @@ from .forest import Forest
 from .framer import FrameError, Framer
 from .layouts import flow_layout, pixel_layout, result_layout
 from .smooth import Smooth
-from .spatial_energy import SpatialEnergy
+from .folded import spatial_stage
 from .temporal_gabor import TemporalGabor
 from .ttc_lut import TtcLut
 from .tree_engine import node_depth
@@ -49,9 +49,8 @@ class Build:
     name: str = "default"
     dog_mults: int = 1
     temporal_mults: int = 2
-    #: 44, not the 58 that the stage's steady state alone would allow: the whole core,
-    #: simulated, also spends about 94 rows of the spatial stage's cycles per frame on
-    #: its line windows' fill and drain (``make report``), so 58 gave 80.8 cycles/pixel.
+    #: At least ``cfg.ns``: the folded stage (:mod:`.folded`, memory windows walked one
+    #: element a cycle); below it, the parallel one (:mod:`.spatial_energy`).
     spatial_cycles: int = 44
     feature_cycles: int = 60
     walkers: int = 1
@@ -201,8 +200,8 @@ class Pipeline(wiring.Component):
         m.submodules.temporal = tg = TemporalGabor(cfg=cfg, width=w, height=h,
                                                    mults=b.temporal_mults,
                                                    history="external" if ext else "onchip")
-        m.submodules.spatial = sp = SpatialEnergy(cfg=cfg, width=w, height=h,
-                                                  cycles=b.spatial_cycles)
+        m.submodules.spatial = sp = spatial_stage(cfg, b.spatial_cycles)(
+            cfg=cfg, width=w, height=h, cycles=b.spatial_cycles)
         m.submodules.features = ft = Features(cfg=cfg, cycles=b.feature_cycles)
         m.submodules.forest = fo = Forest(cfg, self._qforest, walkers=b.walkers, lanes=b.lanes,
                                           banks=b.forest_banks)

@@ -495,12 +495,13 @@ def stage_cycles(cfg, build, width: int, height: int) -> dict[str, float]:
     from .dog import DoG
     from .features import features_plan
     from .forest import forest_worst_case
-    from .spatial_energy import SpatialEnergy
+    from .folded import spatial_stage
     from .temporal_gabor import TemporalGabor
     fc, _ = forest_worst_case(cfg.max_depth, build.walkers, getattr(build, "lanes", 1))
     return {"dog": DoG.cycles_per_pixel(cfg=cfg, mults=build.dog_mults),
             "temporal": TemporalGabor.cycles_per_pixel(cfg=cfg, mults=build.temporal_mults),
-            "spatial": SpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=build.spatial_cycles),
+            "spatial": spatial_stage(cfg, build.spatial_cycles).cycles_per_pixel(
+                cfg=cfg, cycles=build.spatial_cycles),
             "features": features_plan(cfg, build.feature_cycles)[0],
             "forest (worst case)": fc}
 

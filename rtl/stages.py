@@ -21,7 +21,7 @@ from .dog import DoG
 from .frame_history import FrameHistory
 from .pipeline import BUILDS
 from .smooth import Smooth
-from .spatial_energy import SpatialEnergy
+from .folded import spatial_stage
 from .temporal_gabor import TemporalGabor
 from .ttc_lut import TtcLut
 
@@ -36,6 +36,7 @@ def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
     fcyc, flat = forest_worst_case(cfg.max_depth, fw, fl)
     tg = TemporalGabor(cfg=cfg, width=width, height=height, mults=b.temporal_mults)
     ft = Features(cfg=cfg, cycles=b.feature_cycles)
+    sp = spatial_stage(cfg, b.spatial_cycles)
     return [
         {"stage": "DoG", "setting": f"mults={b.dog_mults}",
          "cycles": DoG.cycles_per_pixel(cfg=cfg, mults=b.dog_mults),
@@ -45,10 +46,10 @@ def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
          "cycles": tg.cycles, "latency": str(tg.latency), "mults": tg.multipliers,
          "bits": FrameHistory.memory_bits(cfg=cfg, width=width, height=height)},
         {"stage": "spatial energies (both channels)", "setting": f"cycles={b.spatial_cycles}",
-         "cycles": SpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=b.spatial_cycles),
+         "cycles": sp.cycles_per_pixel(cfg=cfg, cycles=b.spatial_cycles),
          "latency": "data-dependent (line windows)",
-         "mults": SpatialEnergy.multipliers_of(cfg=cfg, cycles=b.spatial_cycles),
-         "bits": SpatialEnergy.memory_bits(cfg=cfg, width=width)},
+         "mults": sp.multipliers_of(cfg=cfg, cycles=b.spatial_cycles),
+         "bits": sp.memory_bits(cfg=cfg, width=width)},
         {"stage": "features (log2)", "setting": f"cycles={b.feature_cycles}",
          "cycles": ft.cycles, "latency": str(ft.latency), "mults": 0,
          "bits": 5 * (1 << cfg.fx.log_mantissa) * cfg.fx.log_frac},

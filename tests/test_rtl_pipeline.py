@@ -137,6 +137,22 @@ def test_pipeline_results_only(kind):
     check(res, want, shape)
 
 
+@pytest.mark.parametrize("stall", ["none", "random"])
+def test_pipeline_folded_spatial(stall):
+    """The folded spatial stage (memory windows, rtl/folded.py: the default build's at the
+    full configuration) in the whole pipeline: ``spatial_cycles >= ns``."""
+    cfg, forest = small_forest()
+    build = QUICK.replace(name="quick-folded", spatial_cycles=cfg.ns + 1, debug=True)
+    frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
+    res, want, shape = run_pipeline(cfg, forest, frames, build, stall=stall, seed=5)
+    check(res, want, shape)
+    assert want["valid"].astype(bool).any()
+    if stall == "none":
+        h, w = shape
+        per_frame = np.diff(res.cycles_out[::h * w]) / (h * w)
+        print(f"folded spatial pipeline: {per_frame.round(2).tolist()} cycles/pixel per frame")
+
+
 def test_pipeline_downsample():
     """2x downsampling in front: 80x64 camera frames through a 40x32 core."""
     cfg, forest = small_forest()

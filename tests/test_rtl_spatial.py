@@ -1,4 +1,5 @@
-"""Spatial energy stage (rtl/spatial_energy.py) against
+"""Spatial energy stage, both forms (rtl/spatial_energy.py, register windows; and
+rtl/folded.py, memory windows walked one element a cycle) against
 tauflow.model.fixed.spatial_energy, bit for bit, borders included.
 
 Two tiers: amaranth.sim on tiny frames of the small configuration, and cocotb +
@@ -20,6 +21,8 @@ import pytest
 from tauflow.model import data, fixed, sequences
 from tauflow.model.config import DEFAULT, small_config
 from tauflow.rtl.layouts import energy_layout, temporal_layout
+from tauflow.rtl.folded import (FoldedFilter, FoldedSpatialEnergy, combine_period,
+                                combine_plan, spatial_stage)
 from tauflow.rtl.spatial_energy import SpatialEnergy, gabor_plan, gabor_terms
 from tauflow.sim import runner
 
@@ -147,11 +150,12 @@ def test_spatial_amaranth_frame_smaller_than_window():
 
 # --- cocotb + Verilator ----------------------------------------------------------------
 
-def run_cocotb(config, width, height, cycles, stall, re, im, *, seed=1):
+def run_cocotb(config, width, height, cycles, stall, re, im, *, seed=1, cls=SpatialEnergy):
     cfg = CONFIGS[config]
-    dut = SpatialEnergy(cfg=cfg, width=width, height=height, cycles=cycles)
+    dut = cls(cfg=cfg, width=width, height=height, cycles=cycles)
     cyc = dut.cycles
-    res = runner.run_stream(dut, name=f"spatial-{config}-{width}x{height}-c{cycles}",
+    tag = "folded" if cls is FoldedSpatialEnergy else "spatial"
+    res = runner.run_stream(dut, name=f"{tag}-{config}-{width}x{height}-c{cycles}",
                             layout_in=temporal_layout(cfg), layout_out=energy_layout(cfg),
                             inputs=columns(re, im), stall_in=stall, stall_out=stall,
                             seed=seed, scale=cyc,
@@ -206,3 +210,85 @@ def test_spatial_cocotb_real(config, width, height, cycles):
 def test_spatial_lint(config, cycles):
     runner.lint(SpatialEnergy(cfg=CONFIGS[config], width=12, height=8, cycles=cycles),
                 name=f"spatial-{config}-c{cycles}")
+
+
+# --- the folded stage -------------------------------------------------------------------
+
+def test_folded_schedule():
+    cfg = DEFAULT                                    # 17 signals, 4 fS, 9 x 4 groups
+    assert spatial_stage(cfg, 44) is FoldedSpatialEnergy
+    assert spatial_stage(cfg, 40) is SpatialEnergy
+    assert FoldedSpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=44) == 44
+    assert FoldedSpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=0) == cfg.ns == 41
+    # 44 cycles: lanes of 9 groups (4 x 9 + 6 = 42 <= 44), 4 lanes; 41: 8 groups, 5 lanes
+    assert combine_plan(cfg, 44) == (4, 9) and combine_plan(cfg, 41) == (5, 8)
+    # per channel 17 Gauss + 17 x 4 Gabor + the lanes' squarers
+    assert FoldedSpatialEnergy.multipliers_of(cfg=cfg, cycles=44) == 2 * (17 + 68 + 4)
+    # a line memory (41 lines) and a row memory (41 elements) per channel
+    assert FoldedSpatialEnergy.memory_bits(cfg=cfg, width=320) == 41 * 321 * 17 * (16 + 18)
+    small = small_config()                           # 9 taps, 5 signals, 3 x 2 groups
+    assert combine_period(small, 9) == 10            # one group a lane: 4 + 6 cycles
+    assert FoldedSpatialEnergy.cycles_per_pixel(cfg=small, cycles=0) == 10
+    with pytest.raises(ValueError, match="axis"):
+        FoldedFilter(cfg=small, axis="z", kind="gauss", code=16, width=4, height=4)
+
+
+@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("cycles", [0, 14])
+def test_folded_amaranth_small(stall, cycles):
+    cfg = small_config()
+    h, w = 5, 6
+    re, im = random_temporal(cfg, 3, h, w, seed=20 + cycles)
+    out, _ = run_amaranth(FoldedSpatialEnergy(cfg=cfg, width=w, height=h, cycles=cycles),
+                          re, im, stall=stall, seed=5, drain=600)
+    check(out, re, im, cfg)
+
+
+@pytest.mark.parametrize("w,h", [(4, 3), (3, 12), (12, 2)])
+def test_folded_amaranth_frame_smaller_than_window(w, h):
+    cfg = small_config()          # 9 taps: every output sees padding on the short axis
+    re, im = random_temporal(cfg, 3, h, w, seed=8)
+    out, _ = run_amaranth(FoldedSpatialEnergy(cfg=cfg, width=w, height=h), re, im,
+                          stall="random", seed=2, drain=600)
+    check(out, re, im, cfg)
+
+
+FOLDED_SETS = [  # (config, width, height, cycles): the full configuration builds in ~1 min
+    pytest.param("small", 12, 8, 0, id="small-12x8"),
+    pytest.param("default", 6, 4, 44, id="default-6x4-c44"),
+]
+
+
+@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("config,width,height,cycles", FOLDED_SETS)
+def test_folded_cocotb_random(config, width, height, cycles, stall):
+    cfg = CONFIGS[config]
+    re, im = random_temporal(cfg, 2, height, width, seed=12)
+    run_cocotb(config, width, height, cycles, stall, re, im, cls=FoldedSpatialEnergy)
+
+
+@pytest.mark.parametrize("config,width,height,cycles", FOLDED_SETS)
+def test_folded_cocotb_real(config, width, height, cycles):
+    cfg = CONFIGS[config]
+    re, im = real_temporal(cfg, 2, height, width)
+    run_cocotb(config, width, height, cycles, "random", re, im, seed=6, cls=FoldedSpatialEnergy)
+
+
+def test_folded_cocotb_throughput():
+    """Three frames of the full configuration, 48 x 30, no stalls: a frame every
+    ``cycles * W * H`` cycles plus a little (the frame edge costs nothing: the next
+    frame's first rows are written while the last rows of this one are read)."""
+    cfg, w, h = DEFAULT, 48, 30
+    re, im = random_temporal(cfg, 3, h, w, seed=13)
+    res, cyc = run_cocotb("default", w, h, 44, "none", re, im, cls=FoldedSpatialEnergy)
+    last = res.cycles_out.reshape(3, -1)[:, -1].astype(np.int64)
+    per_frame = np.diff(last) / (w * h)
+    print(f"folded spatial, default config {w}x{h}: {per_frame.round(2).tolist()} cycles/pixel "
+          f"per frame (stage {cyc})")
+    assert (per_frame <= cyc * 1.02).all()
+
+
+@pytest.mark.parametrize("config", ["small", "default"])
+def test_folded_lint(config):
+    runner.lint(FoldedSpatialEnergy(cfg=CONFIGS[config], width=12, height=8, cycles=44),
+                name=f"folded-{config}")

@@ -1,0 +1,598 @@
+"""Spatial Gabor energies, folded: each filter walks its window one element a cycle.
+
+The parallel stage (:mod:`.spatial_energy`) holds every window in registers and picks
+its operands through wide multiplexers; at 44 cycles per pixel that is most of the
+core's logic.  Here every window is a memory, read one element per cycle in the order
+centre, ``(-1, +1)``, ``(-2, +2)``, ...: the pre-adder pairs each two neighbours as they
+arrive, one multiplier per signal (Gauss) or per signal and spatial frequency (Gabor)
+takes a product per cycle, and an accumulator per output sums them.  No operand is
+multiplexed; the addressing is two counters.  ``ns`` cycles per pixel, the line
+buffers at their nominal size (no register copies of the window), and the frame edge
+costs nothing: the next frame's first rows are written while the last rows' outputs of
+this one are read (:class:`FoldedFilter`).
+"""
+
+from __future__ import annotations
+
+import math
+
+from amaranth.hdl import EnableInserter, Module, Mux, Shape, Signal, signed
+from amaranth.lib import data, stream, wiring
+from amaranth.lib.fifo import SyncFIFOBuffered
+from amaranth.lib.memory import Memory
+from amaranth.lib.wiring import In, Out
+
+from tauflow.model import fixed
+from tauflow.model.config import Config
+from tauflow.model.fixedpoint import bits_for
+
+from .arith import delay, round_shift, saturate
+from .layouts import element_layout, energies_shape, energy_layout, shape_of, temporal_layout
+
+__all__ = ["FoldedFilter", "FoldedSpatialEnergy", "combine_groups", "combine_plan",
+           "combine_period", "spatial_stage"]
+
+#: Read kinds of the window walk: the centre, the element ``k`` back, ``k`` ahead.
+_C, _L, _H = 0, 1, 2
+#: Operations after the pre-adder: none, centre, pair sum, pair difference.
+_NONE, _CENTRE, _SUM, _DIF = 0, 1, 2, 3
+
+
+def combine_groups(cfg: Config) -> list[tuple[int, int]]:
+    """``(f, s)`` of each energy group: ``f = 0`` gives one energy (``fT = 0``), ``f >= 1``
+    two (``+fT`` and ``-fT``)."""
+    return [(f, s) for f in range(len(cfg.ft_pos)) for s in range(len(cfg.fs))]
+
+
+def combine_plan(cfg: Config, period: int) -> tuple[int, int]:
+    """``(lanes, groups per lane)`` of the energy combiners of a Gabor filter that starts
+    an output every ``period`` cycles: a lane takes 4 cycles a group and ``4 n + 6`` in
+    all, which must fit in ``period``."""
+    per = max(1, (period - 6) // 4)
+    n = len(combine_groups(cfg))
+    lanes = math.ceil(n / per)
+    return lanes, math.ceil(n / lanes)
+
+
+def combine_period(cfg: Config, period: int) -> int:
+    """The period the combiners allow (at least ``period``)."""
+    _, per = combine_plan(cfg, period)
+    return max(period, 4 * per + 6)
+
+
+class FoldedFilter(wiring.Component):
+    """A symmetric 1-D filter (Gauss) or a complex Gabor bank with its energies, along
+    rows (``axis="x"``) or columns (``axis="y"``) of a ``width`` x ``height`` frame,
+    zero outside, over a memory window walked one element a cycle.
+
+    **Window.**  Along ``x`` a memory of ``ns`` elements, along ``y`` of ``ns`` lines
+    (``ns * width`` elements), both one write and one read port (read latency 1), each
+    element the ``n_sig`` codes of a pixel.  The input side writes element after element
+    (slot ``g mod ns`` for the ``g``-th line or frame row written since reset); the output
+    side reads, for output ``a`` (its position along the axis), the elements ``a``,
+    ``a - 1``, ``a + 1``, ..., ``a - r``, ``a + r`` (``r = ns // 2``), those outside
+    ``0 .. A - 1`` (``A`` the line or frame length) read as zero.  An output starts when
+    its last element inside the frame is written (or the input is already in the next
+    line / frame); an input is written when no unfinished output needs the element it
+    overwrites, at most one frame ahead.  So the ``r`` zero rows (columns) past the end
+    of a frame (line) are read while the next one's first ``r`` are written: no
+    per-frame fill or drain beyond the latency, and a frame's last outputs leave without
+    waiting for the next frame.
+
+    **Arithmetic.**  Each read element goes to a pre-adder per signal that forms the
+    centre, the pair sums ``x[a - k] + x[a + k]`` and (Gabor) the pair differences
+    ``x[a - k] - x[a + k]``, one a cycle, then a registered multiplier by the
+    coefficient of that step and an accumulator (DSP48E1 order: pre-adder, product,
+    accumulate, each registered).  Gauss (``kind="gauss"``): coefficient ``g[r + k]``,
+    one multiplier per signal; the sums round by ``shifts["spatial_mid"]`` and saturate
+    to ``cfg.fx.spatial_mid``, one output beat of ``n_sig`` codes.  Gabor
+    (``kind="gabor"``): per signal and spatial frequency one multiplier and two
+    accumulators (pair sums by the real taps, differences by the imaginary ones); then
+    :func:`combine_plan` lanes form the energies of each ``(fT, fS)`` group (the four
+    products' sums and differences, rounding by ``shifts["spatial"]``, saturation to
+    ``cfg.fx.spatial``, squares: one squarer a lane), exactly
+    :func:`tauflow.model.fixed.spatial_energy`.
+
+    Cycles per output: ``period`` (at least ``ns``; Gabor: at least
+    :func:`combine_period`).  The whole datapath holds while the output beat waits.
+
+    Attributes
+    ----------
+    i : In(stream.Signature(element_layout(ArrayLayout(code, n_sig))))
+        Elements in raster order; framing is regenerated, the input's is not used.
+    o : Out(stream.Signature(element_layout(...)))
+        Gauss: ``n_sig`` codes of ``cfg.fx.spatial_mid``; Gabor:
+        :func:`~.layouts.energies_shape`.  Output ``(y, x)`` in raster order.
+    """
+
+    def __init__(self, *, cfg: Config, axis: str, kind: str, code, width: int,
+                 height: int, period: int = 0):
+        if axis not in ("x", "y") or kind not in ("gauss", "gabor"):
+            raise ValueError(f"axis must be x or y and kind gauss or gabor, got {axis}, {kind}")
+        if cfg.ns < 3:
+            raise ValueError(f"ns must be at least 3, got {cfg.ns}")
+        self._cfg, self._axis, self._kind = cfg, axis, kind
+        self._code = Shape.cast(code)
+        self._w, self._h = width, height
+        self._nsig = 2 * len(cfg.ft_pos) - 1
+        period = max(period, cfg.ns)
+        if kind == "gabor":
+            period = combine_period(cfg, period)
+        self._period = period
+        fx = cfg.fx
+        out = (data.ArrayLayout(shape_of(fx.spatial_mid), self._nsig) if kind == "gauss"
+               else energies_shape(cfg))
+        super().__init__({
+            "i": In(stream.Signature(element_layout(data.ArrayLayout(self._code,
+                                                                     self._nsig)))),
+            "o": Out(stream.Signature(element_layout(out))),
+        })
+
+    @property
+    def period(self) -> int:
+        """Cycles per output."""
+        return self._period
+
+    @property
+    def multipliers(self) -> int:
+        """Products (Gauss: one per signal; Gabor: per signal and fS, plus the squarers)."""
+        if self._kind == "gauss":
+            return self._nsig
+        return self._nsig * len(self._cfg.fs) + combine_plan(self._cfg, self._period)[0]
+
+    def memory_bits(self) -> int:
+        depth = self._cfg.ns * (self._w if self._axis == "y" else 1)
+        return depth * self._nsig * self._code.width
+
+    def _coefs(self):
+        """Per bank (Gauss: one; Gabor: one per fS) ``(centre/sum taps, difference taps)``
+        indexed by ``k = 0 .. r``."""
+        tp, r = fixed.taps(self._cfg), self._cfg.ns // 2
+        if self._kind == "gauss":
+            return [([int(v) for v in tp.gauss[r:]], [0] * (r + 1))]
+        return [([int(v) for v in tp.gabor_re[s, r:]], [int(v) for v in tp.gabor_im[s, r:]])
+                for s in range(len(self._cfg.fs))]
+
+    def elaborate(self, platform):
+        m = Module()
+        dp = Module()
+        cfg, fx = self._cfg, self._cfg.fx
+        ns, r = cfg.ns, cfg.ns // 2
+        w, h = self._w, self._h
+        along_x = self._axis == "x"
+        A, B = (w, 1) if along_x else (h, w)
+        N = ns * B
+        nsig, code = self._nsig, self._code
+        period = self._period
+
+        en = Signal()
+        m.d.comb += en.eq(~self.o.valid | self.o.ready)
+
+        elem = data.ArrayLayout(code, nsig)
+        m.submodules.mem = mem = Memory(shape=elem, depth=N, init=[])
+        wr = mem.write_port()
+        rd = mem.read_port()
+
+        def inc(v):
+            return Mux(v >= N - B, v + B - N, v + B) if N > B else v
+
+        def dec(v):
+            return Mux(v < B, v + N - B, v - B) if N > B else v
+
+        # --- input side: position (ia, ib), slot base ibase = slot * B ------------------
+        ia, ib = Signal(range(A), name="ia"), Signal(range(max(B, 2)), name="ib")
+        ibase = Signal(range(N), name="ibase")
+        ahead = Signal(2, name="ahead")   # frames (lines) the input is ahead of the next output
+        # --- output side: the next output (oa, ob), slot base obase; the one being read --
+        oa, ob = Signal(range(A), name="oa"), Signal(range(max(B, 2)), name="ob")
+        obase = Signal(range(N), name="obase")
+        oy = Signal(range(h), name="oy")
+        ca, cb = Signal(range(A), name="ca"), Signal(range(max(B, 2)), name="cb")
+        cbase = Signal(range(N), name="cbase")
+        c_sof, c_eol = Signal(name="c_sof"), Signal(name="c_eol")
+
+        active = Signal(name="active")
+        j = Signal(range(period), name="j")
+        k = Signal(range(r + 1), name="k")
+        reading = Signal(name="reading")
+        m.d.comb += reading.eq(active & (j < ns))
+
+        # Output `(oa, ob)` may start: its last element inside the frame is written.
+        need_a = Signal(range(A), name="need_a")
+        m.d.comb += need_a.eq(Mux(oa + r > A - 1, A - 1, oa + r))
+        written = Signal(name="written")
+        m.d.comb += written.eq((ahead != 0) | (ia > need_a) | ((ia == need_a) & (ib > ob)))
+        # Input `(ia, ib)` may be written: every output up to (ia + ahead_u A - r - 1, ib)
+        # is done, counting from the first unfinished one (the one being read, if any).
+        wrap = Signal(name="wrap")
+        m.d.comb += wrap.eq(reading & (oa == 0) & (ob == 0))
+        ua, ub = Mux(reading, ca, oa), Mux(reading, cb, ob)
+        ahead_u = Signal(2, name="ahead_u")
+        m.d.comb += ahead_u.eq(ahead + wrap)
+        lim = Signal(range(2 * A + r + 2), name="lim")
+        m.d.comb += lim.eq(ia + Mux(ahead_u != 0, A, 0))
+        free = Signal(name="free")
+        m.d.comb += free.eq((ahead_u <= 1) & ((ua + r + 1 > lim)
+                                              | ((ua + r + 1 == lim) & (ub > ib))))
+
+        take = Signal(name="take")
+        m.d.comb += [take.eq(self.i.valid & free), self.i.ready.eq(en & free)]
+        m.d.comb += [wr.addr.eq(ibase + ib), wr.data.eq(self.i.payload.data),
+                     wr.en.eq(en & take)]
+        i_end = Signal(name="i_end")
+        m.d.comb += i_end.eq(take & (ia == A - 1) & (ib == B - 1))
+        with dp.If(take):
+            with dp.If(ib == B - 1):
+                dp.d.sync += [ib.eq(0), ibase.eq(inc(ibase)),
+                              ia.eq(Mux(ia == A - 1, 0, ia + 1))]
+            with dp.Else():
+                dp.d.sync += ib.eq(ib + 1)
+
+        # --- the walk of one output: j = 0 .. period - 1, reads while j < ns ------------
+        lo_base, hi_base = Signal(range(N), name="lo_base"), Signal(range(N), name="hi_base")
+        lo_lim, hi_lim = Signal(range(A), name="lo_lim"), Signal(range(A), name="hi_lim")
+        start = Signal(name="start")
+        m.d.comb += start.eq(written & (~active | (j == period - 1)))
+        o_wrap = Signal(name="o_wrap")
+        m.d.comb += o_wrap.eq(start & (oa == A - 1) & (ob == B - 1))
+        with dp.If(start):
+            dp.d.sync += [active.eq(1), j.eq(0), k.eq(0), ca.eq(oa), cb.eq(ob),
+                          cbase.eq(obase), lo_lim.eq(oa), hi_lim.eq(A - 1 - oa),
+                          lo_base.eq(dec(obase)), hi_base.eq(inc(obase)),
+                          c_eol.eq(ob == B - 1 if not along_x else oa == A - 1),
+                          c_sof.eq(((oy == 0) if along_x else (ob == 0)) & (oa == 0))]
+            with dp.If(ob == B - 1):
+                dp.d.sync += [ob.eq(0), obase.eq(inc(obase)),
+                              oa.eq(Mux(oa == A - 1, 0, oa + 1))]
+                if along_x:
+                    with dp.If(oa == A - 1):
+                        dp.d.sync += oy.eq(Mux(oy == h - 1, 0, oy + 1))
+            with dp.Else():
+                dp.d.sync += ob.eq(ob + 1)
+        with dp.Elif(active):
+            with dp.If(j == period - 1):
+                dp.d.sync += active.eq(0)
+            with dp.Else():
+                dp.d.sync += j.eq(j + 1)
+            with dp.If(reading & (j != 0)):
+                with dp.If(j[0]):
+                    dp.d.sync += [k.eq(k + 1), lo_base.eq(dec(lo_base))]
+                with dp.Else():
+                    dp.d.sync += hi_base.eq(inc(hi_base))
+        with dp.If(i_end & ~o_wrap):
+            dp.d.sync += ahead.eq(ahead + 1)
+        with dp.Elif(o_wrap & ~i_end):
+            dp.d.sync += ahead.eq(ahead - 1)
+
+        kind = Signal(2, name="kind")
+        inside = Signal(name="inside")
+        base = Signal(range(N), name="rbase")
+        m.d.comb += [
+            kind.eq(Mux(j == 0, _C, Mux(j[0], _L, _H))),
+            base.eq(Mux(j == 0, cbase, Mux(j[0], lo_base, hi_base))),
+            # lo: the pair k + 1 (k counts the pairs begun); hi: the pair k
+            inside.eq(Mux(j == 0, 1, Mux(j[0], k < lo_lim, k <= hi_lim))),
+            rd.addr.eq(base + cb),
+            rd.en.eq(en),
+        ]
+        # Framing of the output, kept with its last read.
+        o_last = Signal(name="o_last")
+        m.d.comb += o_last.eq(reading & (j == ns - 1))
+        meta = [Signal(name="sof_h"), Signal(name="eol_h")]
+        with dp.If(o_last):
+            dp.d.sync += [meta[0].eq(c_sof), meta[1].eq(c_eol)]
+
+        # --- S1: the element arrives; pre-adders ---------------------------------------
+        v1 = delay(dp, reading, 1, name="v1")
+        kind1 = delay(dp, kind, 1, name="kind1")
+        k1 = delay(dp, k + Mux(kind == _L, 1, 0), 1, name="k1")   # the pair of the read
+        in1 = delay(dp, inside, 1, name="in1")
+
+        x = [Signal(code, name=f"x{q}") for q in range(nsig)]
+        for q in range(nsig):
+            m.d.comb += x[q].eq(Mux(in1, rd.data[q], 0))
+        opnd = signed(code.width + 1)
+        op2 = Signal(2, name="op2")
+        k2 = Signal(range(r + 1), name="k2")
+        pend = Signal(name="pend_dif")
+        arr_l, arr_h = v1 & (kind1 == _L), v1 & (kind1 == _H)
+        dp.d.sync += [op2.eq(Mux(arr_l & (k1 == 1), _CENTRE,
+                                 Mux(arr_h, _SUM, Mux(pend, _DIF, _NONE)))),
+                      k2.eq(Mux(arr_l & (k1 == 1), 0, Mux(arr_h, k1, k2))),
+                      pend.eq(arr_h)]
+        opnd2 = []
+        for q in range(nsig):
+            c_reg = Signal(code, name=f"c{q}")
+            lo = Signal(code, name=f"lo{q}")
+            hi = Signal(code, name=f"hi{q}")
+            o2 = Signal(opnd, name=f"ad{q}")
+            with dp.If(v1 & (kind1 == _C)):
+                dp.d.sync += c_reg.eq(x[q])
+            with dp.If(arr_l):
+                dp.d.sync += lo.eq(x[q])
+            with dp.If(arr_h):
+                dp.d.sync += hi.eq(x[q])
+            dp.d.sync += o2.eq(Mux(arr_l & (k1 == 1), c_reg,
+                                   Mux(arr_h, lo + x[q], lo - hi)))
+            opnd2.append(o2)
+
+        # Coefficients of the operation (one register per bank, shared by the signals).
+        banks = self._coefs()
+        coef_w = bits_for(min(min(min(a), min(b)) for a, b in banks) - 1,
+                          max(max(max(a), max(b)) for a, b in banks) + 1)
+        coef2 = []
+        for bi, (cs, cd) in enumerate(banks):
+            c2 = Signal(signed(coef_w), name=f"coef{bi}")
+            k_next = Mux(arr_l & (k1 == 1), 0, Mux(arr_h, k1, k2))
+            sel_d = ~(arr_l & (k1 == 1)) & ~arr_h
+            with dp.Switch(k_next):
+                for kk in range(r + 1):
+                    with dp.Case(kk):
+                        dp.d.sync += c2.eq(Mux(sel_d, cd[kk], cs[kk]))
+            coef2.append(c2)
+
+        # Accumulator width: every sum over a window of full-scale elements.
+        mx = max(abs(interval_lo(code)), interval_hi(code))
+        bound = max(mx * (abs(cs[0]) + 2 * sum(abs(v) for v in cs[1:]) +
+                          2 * sum(abs(v) for v in cd[1:])) for cs, cd in banks)
+        acc_shape = signed(bits_for(-bound, bound))
+
+        # --- S2: products; S3: accumulate; S4: done ------------------------------------
+        op3 = delay(dp, op2, 1, name="op3")
+        k3 = delay(dp, k2, 1, name="k3")
+        last_op = _SUM if self._kind == "gauss" else _DIF
+        done4 = delay(dp, (op3 == last_op) & (k3 == r), 1, name="done4")
+        meta4 = meta
+        accs = {}
+        for q in range(nsig):
+            for bi in range(len(banks)):
+                p3 = Signal(acc_shape, name=f"p{q}_{bi}")
+                dp.d.sync += p3.eq(opnd2[q] * coef2[bi])
+                a_s = Signal(acc_shape, name=f"acc{q}_{bi}")
+                with dp.If((op3 == _CENTRE) | (op3 == _SUM)):
+                    dp.d.sync += a_s.eq(Mux(op3 == _CENTRE, 0, a_s) + p3)
+                a_d = None
+                if self._kind == "gabor":
+                    a_d = Signal(acc_shape, name=f"dacc{q}_{bi}")
+                    with dp.If(op3 == _DIF):
+                        dp.d.sync += a_d.eq(Mux(k3 == 1, 0, a_d) + p3)
+                accs[q, bi] = (a_s, a_d)
+
+        if self._kind == "gauss":
+            sh = fixed.shifts(cfg)["spatial_mid"]
+            dp.d.sync += self.o.valid.eq(done4)
+            with dp.If(done4):
+                dp.d.sync += [self.o.payload.sof.eq(meta4[0]), self.o.payload.eol.eq(meta4[1])]
+                for q in range(nsig):
+                    dp.d.sync += self.o.payload.data[q].eq(
+                        saturate(round_shift(accs[q, 0][0], sh), fx.spatial_mid))
+        else:
+            self._energies(m, dp, accs, done4, meta4, acc_shape)
+
+        m.submodules.datapath = EnableInserter(en)(dp)
+        return m
+
+    def _energies(self, m, dp, accs, done, meta, acc_shape):
+        """Holds of the accumulators, then the combiner lanes and their squarers."""
+        cfg, fx = self._cfg, self._cfg.fx
+        F, c_cnt, S = len(cfg.ft_pos), cfg.ft_count, len(cfg.fs)
+        sh = fixed.shifts(cfg)["spatial"]
+        lanes, per = combine_plan(cfg, self._period)
+        groups = combine_groups(cfg)
+        t_end = 4 * per + 4
+
+        hold = {}
+        for (q, bi), (a_s, a_d) in accs.items():
+            hs = Signal(acc_shape, name=f"hs{q}_{bi}")
+            hd = Signal(acc_shape, name=f"hd{q}_{bi}")
+            with dp.If(done):
+                dp.d.sync += [hs.eq(a_s), hd.eq(a_d)]
+            hold[q, bi] = (hs, hd)
+        sof_h, eol_h = Signal(name="sof_e"), Signal(name="eol_e")
+        with dp.If(done):
+            dp.d.sync += [sof_h.eq(meta[0]), eol_h.eq(meta[1])]
+
+        t = Signal(range(t_end + 1), name="ct")
+        run = Signal(name="crun")
+        with dp.If(done):
+            dp.d.sync += [run.eq(1), t.eq(0)]
+        with dp.Elif(run):
+            dp.d.sync += t.eq(t + 1)
+            with dp.If(t == t_end):
+                dp.d.sync += run.eq(0)
+        dp.d.sync += self.o.valid.eq(run & (t == t_end))
+        with dp.If(run & (t == t_end)):
+            dp.d.sync += [self.o.payload.sof.eq(sof_h), self.o.payload.eol.eq(eol_h)]
+
+        pair = signed(acc_shape.width + 1)
+        sp = shape_of(fx.spatial)
+        energies = self.o.payload.data
+        for li in range(lanes):
+            mine = groups[li * per:(li + 1) * per]
+            ops = [Signal(acc_shape, name=f"l{li}_{n}") for n in "abcd"]
+            g_a = Signal(range(per + 1), name=f"l{li}_g")
+            m.d.comb += g_a.eq(t >> 2)
+            with dp.If(run & (t[:2] == 0)):
+                with dp.Switch(g_a):
+                    for g, (f, s) in enumerate(mine):
+                        srcs = [hold[f, s][0], hold[f, s][1]]
+                        srcs += ([hold[F + f - 1, s][0], hold[F + f - 1, s][1]] if f
+                                 else [0, 0])
+                        with dp.Case(g):
+                            dp.d.sync += [o.eq(v) for o, v in zip(ops, srcs)]
+            a, b, c, d = ops
+            vs = [Signal(pair, name=f"l{li}_v{n}") for n in range(4)]
+            dp.d.sync += [vs[0].eq(a - d), vs[1].eq(b + c), vs[2].eq(a + d), vs[3].eq(c - b)]
+            rs = [Signal(sp, name=f"l{li}_r{n}") for n in range(4)]
+            with dp.If(run & (t[:2] == 2)):
+                dp.d.sync += [rv.eq(saturate(round_shift(v, sh), fx.spatial))
+                              for rv, v in zip(rs, vs)]
+            # Squarer: u = t - 3 counts the squares (one a cycle), four a group.
+            u = Signal(range(t_end + 1), name=f"l{li}_u")
+            m.d.comb += u.eq(t - 3)
+            sqv = Signal(name=f"l{li}_sqv")
+            opnd = Signal(sp, name=f"l{li}_sqop")
+            usq = Signal(range(t_end + 1), name=f"l{li}_usq")
+            dp.d.sync += [sqv.eq(run & (t >= 3) & (u < 4 * len(mine))), usq.eq(u)]
+            with dp.Switch(u[:2]):
+                for n in range(4):
+                    with dp.Case(n):
+                        dp.d.sync += opnd.eq(rs[n])
+            sq = Signal(unsigned_of(2 * sp.width), name=f"l{li}_sq")
+            sq_v = Signal(name=f"l{li}_sq_v")
+            usq2 = Signal(range(t_end + 1), name=f"l{li}_usq2")
+            dp.d.sync += [sq.eq(opnd * opnd), sq_v.eq(sqv), usq2.eq(usq)]
+            e_acc = Signal(unsigned_of(2 * sp.width), name=f"l{li}_eacc")
+            with dp.If(sq_v & ~usq2[0]):
+                dp.d.sync += e_acc.eq(sq)
+            with dp.If(sq_v & usq2[0]):
+                with dp.Switch(usq2 >> 1):
+                    for g, (f, s) in enumerate(mine):
+                        with dp.Case(2 * g):
+                            dp.d.sync += energies[(c_cnt + f) * S + s].eq(e_acc + sq)
+                        if f:
+                            with dp.Case(2 * g + 1):
+                                dp.d.sync += energies[(c_cnt - f) * S + s].eq(e_acc + sq)
+
+
+def interval_lo(shape) -> int:
+    s = Shape.cast(shape)
+    return -(1 << (s.width - 1)) if s.signed else 0
+
+
+def interval_hi(shape) -> int:
+    s = Shape.cast(shape)
+    return (1 << (s.width - 1)) - 1 if s.signed else (1 << s.width) - 1
+
+
+def unsigned_of(width: int):
+    from amaranth.hdl import unsigned
+    return unsigned(width)
+
+
+class FoldedSpatialEnergy(wiring.Component):
+    """Spatial Gabor energies of both channels, bit for bit
+    :func:`tauflow.model.fixed.spatial_energy`, from four :class:`FoldedFilter`:
+
+    * horizontal: Gauss along ``y`` (line memory of temporal codes), a FIFO, Gabor along
+      ``x`` (a memory of ``ns`` Gauss outputs);
+    * vertical: a FIFO, Gauss along ``x``, Gabor along ``y`` (line memory of Gauss
+      outputs);
+
+    a fork in front (the beat moves when both channels have it) and a join behind.
+    Cycles per pixel: :attr:`cycles` = ``max(cycles, ns)`` (the Gabor combiners may ask
+    a few more at small ``ns``); no per-frame fill or drain.  Multipliers: per channel
+    ``n_sig`` (Gauss) + ``n_sig * len(fs)`` (Gabor) + the combiners' squarers, ``n_sig =
+    2 len(ft_pos) - 1``.  Memory: ``ns * width`` elements of each line memory, ``ns`` of
+    each row memory.
+
+    The interface is :class:`~.spatial_energy.SpatialEnergy`'s.
+    """
+
+    def __init__(self, *, cfg: Config, width: int, height: int, cycles: int = 0):
+        self._cfg, self._width, self._height = cfg, width, height
+        self._cycles = self.cycles_per_pixel(cfg=cfg, cycles=cycles)
+        super().__init__({
+            "i": In(stream.Signature(temporal_layout(cfg))),
+            "o": Out(stream.Signature(energy_layout(cfg))),
+        })
+
+    @staticmethod
+    def cycles_per_pixel(*, cfg: Config, cycles: int = 0) -> int:
+        return combine_period(cfg, max(cycles, cfg.ns))
+
+    @staticmethod
+    def multipliers_of(*, cfg: Config, cycles: int = 0) -> int:
+        nsig = 2 * len(cfg.ft_pos) - 1
+        period = FoldedSpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=cycles)
+        return 2 * (nsig + nsig * len(cfg.fs) + combine_plan(cfg, period)[0])
+
+    @staticmethod
+    def memory_bits(*, cfg: Config, width: int) -> int:
+        nsig = 2 * len(cfg.ft_pos) - 1
+        per = nsig * (cfg.fx.temporal.width + cfg.fx.spatial_mid.width)
+        return cfg.ns * (width + 1) * per
+
+    @property
+    def cycles(self) -> int:
+        return self._cycles
+
+    @property
+    def multipliers(self) -> int:
+        return self.multipliers_of(cfg=self._cfg, cycles=self._cycles)
+
+    def elaborate(self, platform):
+        m = Module()
+        cfg, fx = self._cfg, self._cfg.fx
+        w, h, cyc = self._width, self._height, self._cycles
+        F = len(cfg.ft_pos)
+        nsig = 2 * F - 1
+        t_code, m_code = shape_of(fx.temporal), shape_of(fx.spatial_mid)
+
+        def filt(axis, kind, code):
+            return FoldedFilter(cfg=cfg, axis=axis, kind=kind, code=code, width=w,
+                                height=h, period=cyc)
+
+        def gap(code):
+            lay = element_layout(data.ArrayLayout(code, nsig))
+            return SyncFIFOBuffered(width=Shape.cast(lay).width, depth=cfg.ns // 2 + 2)
+
+        m.submodules.h_gauss = h_gauss = filt("y", "gauss", t_code)
+        m.submodules.h_gap = h_gap = gap(m_code)
+        m.submodules.h_gabor = h_gabor = filt("x", "gabor", m_code)
+        m.submodules.v_gap = v_gap = gap(t_code)
+        m.submodules.v_gauss = v_gauss = filt("x", "gauss", t_code)
+        m.submodules.v_gabor = v_gabor = filt("y", "gabor", m_code)
+
+        # Fork: each channel takes the beat once; the input moves when both have.
+        elem = Signal(element_layout(data.ArrayLayout(t_code, nsig)))
+        for q in range(nsig):
+            src = self.i.payload.re[q] if q < F else self.i.payload.im[q - F + 1]
+            m.d.comb += elem.data[q].eq(src)
+        m.d.comb += [elem.sof.eq(self.i.payload.sof), elem.eol.eq(self.i.payload.eol)]
+        h_done, v_done = Signal(), Signal()
+        h_ok = h_gauss.i.ready | h_done
+        v_ok = v_gap.w_rdy | v_done
+        m.d.comb += [
+            h_gauss.i.valid.eq(self.i.valid & ~h_done),
+            h_gauss.i.payload.eq(elem),
+            v_gap.w_en.eq(self.i.valid & ~v_done),
+            v_gap.w_data.eq(elem.as_value()),
+            self.i.ready.eq(h_ok & v_ok),
+        ]
+        with m.If(self.i.valid & h_ok & v_ok):
+            m.d.sync += [h_done.eq(0), v_done.eq(0)]
+        with m.Else():
+            with m.If(h_gauss.i.valid & h_gauss.i.ready):
+                m.d.sync += h_done.eq(1)
+            with m.If(v_gap.w_en & v_gap.w_rdy):
+                m.d.sync += v_done.eq(1)
+
+        m.d.comb += [h_gap.w_data.eq(h_gauss.o.payload.as_value()),
+                     h_gap.w_en.eq(h_gauss.o.valid), h_gauss.o.ready.eq(h_gap.w_rdy),
+                     h_gabor.i.payload.eq(h_gap.r_data), h_gabor.i.valid.eq(h_gap.r_rdy),
+                     h_gap.r_en.eq(h_gabor.i.ready)]
+        m.d.comb += [v_gauss.i.payload.eq(v_gap.r_data), v_gauss.i.valid.eq(v_gap.r_rdy),
+                     v_gap.r_en.eq(v_gauss.i.ready)]
+        wiring.connect(m, v_gauss.o, v_gabor.i)
+
+        # Join: both channels' beats of a pixel leave together.
+        both = h_gabor.o.valid & v_gabor.o.valid
+        m.d.comb += [
+            self.o.valid.eq(both),
+            h_gabor.o.ready.eq(self.o.ready & v_gabor.o.valid),
+            v_gabor.o.ready.eq(self.o.ready & h_gabor.o.valid),
+            self.o.payload.ex.eq(h_gabor.o.payload.data),
+            self.o.payload.ey.eq(v_gabor.o.payload.data),
+            self.o.payload.sof.eq(h_gabor.o.payload.sof),
+            self.o.payload.eol.eq(h_gabor.o.payload.eol),
+        ]
+        return m
+
+
+def spatial_stage(cfg: Config, cycles: int):
+    """The spatial stage class for ``cycles`` per pixel: :class:`FoldedSpatialEnergy`
+    (memory windows, one element a cycle) from ``cfg.ns`` cycles up, the parallel
+    :class:`~.spatial_energy.SpatialEnergy` (register windows) below."""
+    from .spatial_energy import SpatialEnergy
+    return FoldedSpatialEnergy if cycles >= cfg.ns else SpatialEnergy
