@@ -24,7 +24,7 @@ verilog: $(STAMP)
 	$(PY) -m tauflow.rtl.emit --out build/verilog
 
 report: $(STAMP)
-	$(PY) -m tauflow.rtl.report --out build/report --sim-size 320x96
+	$(PY) -m tauflow.rtl.report --out build/report
 
 report-sweep: $(STAMP)
 	$(PY) -m tauflow.rtl.report sweep --out build/report

@@ -29,6 +29,31 @@ from .tree_engine import node_depth
 __all__ = ["Build", "BUILDS", "Pipeline"]
 
 
+class StreamRegister(wiring.Component):
+    """One beat of buffering: a register between a producer that holds its whole
+    datapath while its output waits and a consumer that keeps a beat on its input for
+    the cycles it works on it.  Without it the two take turns (the producer computes the
+    next beat only once the consumer has finished with the last: their cycles per pixel
+    add up); with it they overlap.  ``i.ready`` is ``~full | o.ready``.
+
+    Parameters
+    ----------
+    layout : the payload
+    """
+
+    def __init__(self, layout):
+        super().__init__({"i": In(stream.Signature(layout)), "o": Out(stream.Signature(layout))})
+
+    def elaborate(self, platform):
+        m = Module()
+        m.d.comb += self.i.ready.eq(~self.o.valid | self.o.ready)
+        with m.If(self.i.valid & self.i.ready):
+            m.d.sync += [self.o.valid.eq(1), self.o.payload.eq(self.i.payload)]
+        with m.Elif(self.o.ready):
+            m.d.sync += self.o.valid.eq(0)
+        return m
+
+
 @dataclass(frozen=True)
 class Build:
     """Build-time settings of the core: its parallelism and options.
@@ -83,8 +108,9 @@ class Pipeline(wiring.Component):
 
     :class:`~.framer.Framer` (every frame made ``width * factor`` x ``height * factor``)
     -> :class:`~.downsample.Downsample` (``factor``) -> :class:`~.dog.DoG` -> frame
-    history and :class:`~.temporal_gabor.TemporalGabor` -> :class:`~.spatial_energy.SpatialEnergy`
-    -> :class:`~.features.Features` -> :class:`~.forest.Forest` -> border mask ->
+    history and :class:`~.temporal_gabor.TemporalGabor` -> spatial energies
+    (:func:`~.folded.spatial_stage`: :class:`~.folded.FoldedSpatialEnergy` or
+    :class:`~.spatial_energy.SpatialEnergy`) -> :class:`~.features.Features` -> :class:`~.forest.Forest` -> border mask ->
     :class:`~.divergence.Divergence` -> :class:`~.smooth.Smooth` -> :class:`~.ttc_lut.TtcLut`.
     The border mask clears the validity of flow within ``cfg.margin`` of the frame edge
     (:func:`tauflow.model.pipeline.inside_mask`).
@@ -221,7 +247,12 @@ class Pipeline(wiring.Component):
         else:
             wiring.connect(m, dog.o, tg.i)
         wiring.connect(m, tg.o, sp.i)
-        wiring.connect(m, sp.o, ft.i)
+        # The feature stage keeps each beat on its input for its cycles per pixel; the
+        # spatial stage holds while its output waits (measured: 89 cycles/pixel without
+        # this register, the two stages' 44 + 46 in turn).
+        m.submodules.sp_reg = sp_reg = StreamRegister(sp.o.payload.shape())
+        wiring.connect(m, sp.o, sp_reg.i)
+        wiring.connect(m, sp_reg.o, ft.i)
         wiring.connect(m, ft.o, fo.i)
         # The threshold changes only at a frame's first pixel into the feature stage.
         thr_live = Signal(Features.threshold_shape(cfg), init=fixed.energy_threshold_code(cfg))

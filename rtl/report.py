@@ -800,14 +800,14 @@ DEPTH_TEXT = (
 
 def report(*, out: Path = OUT, width: int = 320, height: int = 240,
            route: str = DEFAULT_ROUTE, stores=("ddr", "onchip"), sim: bool = True,
-           sim_frames_n: int = 3, sim_store: str = "onchip", sim_size=None,
+           sim_frames_n: int = 3, sim_store: str = "ddr", sim_size=None,
            timeout: float | None = None, cfg=None, forest=None, build=None, fast=None,
            log=print) -> dict:
     """Build, synthesise and simulate the core; write ``report.md`` and ``report.json``
     into ``out`` and return the report.  Default: the default configuration, the shipped
     forest, ``BUILDS["default"]`` (and ``BUILDS["fast"]`` for its rates).  The
-    simulation runs the ``sim_store`` variant: the Verilator testbench has no memory
-    model behind ``m_axi``."""
+    simulation runs the ``sim_store`` variant (the default build's DDR store: the
+    Verilator testbench answers ``m_axi`` from its memory model)."""
     from tauflow.model.config import DEFAULT
     from tauflow.model.fixed import FixedModel
     from tauflow.model.forest import load_default
@@ -923,7 +923,7 @@ SWEEP = [
     ("10 trees", {}, 10),
     ("5 trees", {}, 5),
     ("2 walkers, 4 temporal mults", {"walkers": 2, "temporal_mults": 4}, 20),
-    ("2x banks", {"temporal_mults": 4, "spatial_cycles": 29, "feature_cycles": 30,
+    ("2x banks", {"temporal_mults": 4, "spatial_cycles": 41, "feature_cycles": 30,
                   "walkers": 2}, 20),
 ]
 
@@ -1063,10 +1063,9 @@ def main(argv=None) -> int:
                    help=f"synthesis route (default {DEFAULT_ROUTE})")
     p.add_argument("--frames", type=int, default=3, help="frames to simulate (default 3)")
     p.add_argument("--no-sim", action="store_true", help="skip the simulation")
-    p.add_argument("--sim-size", default="320x96",
-                   help="simulated core frame WxH (default 320x96: the full line length, "
-                        "so the same per-frame fill and latency, at 40%% of the "
-                        "simulation time; the 320x240 figures follow from the measured "
+    p.add_argument("--sim-size", default=None,
+                   help="simulated core frame WxH (default the report's frame, 320x240; "
+                        "other sizes give the 320x240 figures from the measured per-frame "
                         "fill, see frame_rates)")
     p.add_argument("--store", choices=["ddr", "onchip", "both"], default="both",
                    help="frame store(s) of the report's rows (default both)")

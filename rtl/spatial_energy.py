@@ -1,4 +1,7 @@
-"""Spatial Gabor energies of both channels: the third stage of the core."""
+"""Spatial Gabor energies of both channels, parallel form: register windows and shared
+multipliers fed through operand multiplexers.  The core uses it below ``cfg.ns`` cycles
+per pixel (the fast build); from ``ns`` up the folded form (:mod:`.folded`) is several
+times smaller (:func:`.folded.spatial_stage`)."""
 
 from __future__ import annotations
 

@@ -385,11 +385,15 @@ class CoreRun:
 def build_core_exe(component, *, name: str, params: dict | None = None) -> Path:
     """Build the Verilator-only testbench ``sim/tb_core.cpp`` around a
     :class:`~tauflow.rtl.core.Core` into ``build/sim/<name>-<hash>/obj/tb_core``
-    (reused while the Verilog and options are unchanged); returns the executable."""
+    (reused while the Verilog and options are unchanged); returns the executable.
+    A core with the ``m_axi`` port (``frame_store="ddr"``) gets the testbench's AXI4
+    memory model (compiled with ``-DTB_DDR=1``)."""
     text = verilog(component)
     tb = Path(__file__).resolve().parent / "tb_core.cpp"
     args = ["--cc", "--exe", "--build", "-O3", "--x-assign", "fast", "--x-initial", "fast",
             *_waiver_args(), "--top-module", TOP, "--prefix", "Vtop"]
+    if "m_axi" in component.signature.members:
+        args += ["-CFLAGS", "-DTB_DDR=1"]
     key = json.dumps({"params": params or {}, "args": args}, sort_keys=True, default=str)
     digest = hashlib.sha256((text + key + tb.read_text()).encode()).hexdigest()[:10]
     bdir = BUILD / f"{name}-{digest}"

@@ -12,6 +12,13 @@
 // After the last beat it runs 1000 more cycles and fails if anything else comes out.
 // Prints one line of "key=value" figures: cycles, the cycle of every input and output
 // frame start, the first output's latency.
+//
+// Built with -DTB_DDR=1 (runner.build_core_exe does so when the core has the m_axi port,
+// frame_store="ddr"), an AXI4 memory model answers m_axi (AxiMem below; its own seeded
+// stalls with the stall seed).  It fails the run on an AXI protocol error of the core or
+// when transactions are still outstanding at the end, and adds the figures mem_rd /
+// mem_wr (read / write bursts completed) and mem_lo / mem_hi (the byte range
+// [mem_lo, mem_hi) the bursts covered).
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -22,6 +29,309 @@
 
 #include "Vtop.h"
 #include "verilated.h"
+
+#ifdef TB_DDR
+// ---- AXI4 slave memory behind m_axi (DDR frame-store builds, -DTB_DDR=1) -------------
+//
+// A byte array that grows on demand (up to TB_DDR_MAX_BYTES; bytes never written read as
+// a fixed pseudo-random pattern of their address, not as zeros, so a design that used
+// undefined memory content would show it).  INCR bursts of any size up to the bus width
+// (narrow and unaligned start addresses included), any ID, answered OKAY in order.  The
+// W beats are accepted into a FIFO independent of AW (data may come before its address)
+// and written to the array once their burst's address is in; the write response is
+// given after the burst's last beat is written, and a read beat takes its data from the
+// array when it is first presented.  Protocol errors of the master (a burst type other
+// than INCR, a size wider than the bus, a burst crossing 4 KB, wlast not on the last
+// beat, valid dropped or payload changed before ready) fail the run.  With a stall seed:
+// awready, wready and arready drop with probability 1/4 each cycle, bvalid and rvalid
+// are held back with probability 1/4 each cycle (never withdrawn once shown), and each
+// read burst waits 0..16 extra cycles, each write response 0..8 (own generator, seeded).
+#include <deque>
+
+#ifndef TB_DDR_MAX_BYTES
+#define TB_DDR_MAX_BYTES (1ull << 28)
+#endif
+#define AXI(x) top_->m_axi___05F##x
+
+template <typename T>
+static uint8_t port_byte(const T &p, int k) {
+    return static_cast<uint8_t>(static_cast<uint64_t>(p) >> (8 * k));
+}
+template <std::size_t N>
+static uint8_t port_byte(const VlWide<N> &p, int k) {
+    return static_cast<uint8_t>(p.at(static_cast<size_t>(k / 4)) >> (8 * (k % 4)));
+}
+template <typename T>
+static bool port_bit(const T &p, int k) {
+    return (static_cast<uint64_t>(p) >> k) & 1;
+}
+template <std::size_t N>
+static bool port_bit(const VlWide<N> &p, int k) {
+    return (p.at(static_cast<size_t>(k / 32)) >> (k % 32)) & 1;
+}
+template <typename T>
+static void port_set(T &p, const uint8_t *b, int n) {
+    uint64_t v = 0;
+    for (int j = n - 1; j >= 0; --j) v = v << 8 | b[j];
+    p = static_cast<T>(v);
+}
+template <std::size_t N>
+static void port_set(VlWide<N> &p, const uint8_t *b, int n) {
+    for (size_t w = 0; w < N; ++w) {
+        uint32_t v = 0;
+        for (int j = 3; j >= 0; --j) {
+            int k = static_cast<int>(4 * w) + j;
+            v = v << 8 | (k < n ? b[k] : 0);
+        }
+        p.at(w) = v;
+    }
+}
+
+class AxiMem {
+  public:
+    static constexpr int BUS = static_cast<int>(sizeof(Vtop::m_axi___05Fwdata));  // bytes
+
+    AxiMem(Vtop *top, bool stall, unsigned seed) : top_(top), stall_(stall), rng_(seed) {}
+
+    // Outputs held during reset.
+    void idle() {
+        AXI(awready) = 0; AXI(wready) = 0; AXI(arready) = 0;
+        AXI(bvalid) = 0; AXI(rvalid) = 0; AXI(bresp) = 0; AXI(rresp) = 0; AXI(rlast) = 0;
+    }
+
+    // Drive the slave outputs for this cycle (after the falling edge; they do not look
+    // at the master's valids).
+    void drive(long cycle) {
+        AXI(awready) = aw_.size() < 16 && !coin();
+        AXI(wready) = w_.size() < 1024 && !coin();
+        AXI(arready) = ar_.size() < 16 && !coin();
+        if (!b_shown_ && !b_.empty() && b_.front().due <= cycle && !coin()) {
+            AXI(bid) = b_.front().id;
+            AXI(bresp) = 0;  // OKAY
+            b_shown_ = true;
+        }
+        AXI(bvalid) = b_shown_;
+        if (!r_shown_ && !ar_.empty() && ar_.front().due <= cycle && !coin()) {
+            const Burst &a = ar_.front();
+            uint8_t beat[BUS > 0 ? BUS : 1] = {};
+            int lo, hi;
+            uint64_t addr = beat_addr(a, r_beat_, lo, hi);
+            grow(addr - lo + hi);
+            for (int k = lo; k < hi; ++k) beat[k] = mem_[addr - lo + k];
+            port_set(AXI(rdata), beat, BUS);
+            AXI(rid) = a.id;
+            AXI(rresp) = 0;  // OKAY
+            AXI(rlast) = r_beat_ == a.len;
+            r_shown_ = true;
+        }
+        AXI(rvalid) = r_shown_;
+    }
+
+    // After the combinational settle with this cycle's inputs: take the transfers.
+    void update(long cycle) {
+        cycle_ = cycle;
+        check_stable(cycle);
+        if (AXI(awvalid) && AXI(awready)) {
+            aw_.push_back(
+                burst(AXI(awaddr), AXI(awlen), AXI(awsize), AXI(awburst), AXI(awid), "AW"));
+            note(aw_.back());
+        }
+        if (AXI(wvalid) && AXI(wready)) {
+            WBeat wb;
+            for (int k = 0; k < BUS; ++k) {
+                wb.data[k] = port_byte(AXI(wdata), k);
+                wb.strb[k] = port_bit(AXI(wstrb), k);
+            }
+            wb.last = AXI(wlast);
+            w_.push_back(wb);
+        }
+        if (AXI(bvalid) && AXI(bready)) {
+            b_.pop_front();
+            b_shown_ = false;
+            ++writes_;
+        }
+        if (AXI(arvalid) && AXI(arready)) {
+            Burst b = burst(AXI(araddr), AXI(arlen), AXI(arsize), AXI(arburst), AXI(arid), "AR");
+            b.due = cycle + 1 + (stall_ ? lat_(rng_) : 0);
+            ar_.push_back(b);
+            note(b);
+        }
+        if (AXI(rvalid) && AXI(rready)) {
+            r_shown_ = false;
+            if (r_beat_ == ar_.front().len) {
+                ar_.pop_front();
+                r_beat_ = 0;
+                ++reads_;
+            } else {
+                ++r_beat_;
+            }
+        }
+        // Write the beats whose burst address is in.
+        while (!aw_.empty() && !w_.empty()) {
+            const Burst &a = aw_.front();
+            const WBeat &wb = w_.front();
+            int lo, hi;
+            uint64_t addr = beat_addr(a, w_beat_, lo, hi);
+            grow(addr - lo + hi);
+            for (int k = lo; k < hi; ++k)
+                if (wb.strb[k]) mem_[addr - lo + k] = wb.data[k];
+            bool end = w_beat_ == a.len;
+            if (wb.last != end)
+                fail(cycle, end ? "wlast missing on the last beat of a write burst"
+                                : "wlast before the last beat of a write burst");
+            w_.pop_front();
+            if (end) {
+                b_.push_back({0, 0, 0, 0, a.id, cycle + 1 + (stall_ ? blat_(rng_) : 0)});
+                aw_.pop_front();
+                w_beat_ = 0;
+            } else {
+                ++w_beat_;
+            }
+        }
+    }
+
+    bool idle_now() const {
+        return aw_.empty() && w_.empty() && b_.empty() && ar_.empty() && !b_shown_ && !r_shown_;
+    }
+    const std::string &error() const { return error_; }
+    long reads() const { return reads_; }
+    long writes() const { return writes_; }
+    uint64_t lo() const { return touched_ ? lo_ : 0; }
+    uint64_t hi() const { return hi_; }
+
+  private:
+    struct Burst {
+        uint64_t addr;
+        int len, size, type;
+        uint32_t id;
+        long due;
+    };
+    struct WBeat {
+        uint8_t data[BUS];
+        bool strb[BUS];
+        bool last;
+    };
+
+    bool coin() { return stall_ && coin_(rng_) == 0; }
+
+    Burst burst(uint64_t addr, int len, int size, int type, uint32_t id, const char *ch) {
+        Burst b{addr, len, size, type, id, 0};
+        char msg[160];
+        if (type != 1) {
+            std::snprintf(msg, sizeof msg, "%s burst type %d at 0x%llx (only INCR is modelled)",
+                          ch, type, static_cast<unsigned long long>(addr));
+            fail(-1, msg);
+        } else if ((1 << size) > BUS) {
+            std::snprintf(msg, sizeof msg, "%s size %d (%d bytes) wider than the %d-byte bus", ch,
+                          size, 1 << size, BUS);
+            fail(-1, msg);
+        } else {
+            uint64_t n = 1ull << size;
+            uint64_t last = (addr & ~(n - 1)) + static_cast<uint64_t>(len) * n;
+            if ((addr >> 12) != (last >> 12)) {
+                std::snprintf(msg, sizeof msg, "%s burst at 0x%llx of %d beats crosses 4 KB", ch,
+                              static_cast<unsigned long long>(addr), len + 1);
+                fail(-1, msg);
+            }
+        }
+        return b;
+    }
+
+    // Byte address of the first byte lane of beat k (the bus-aligned address) and the
+    // lanes [lo, hi) the beat carries.
+    static uint64_t beat_addr(const Burst &b, int k, int &lo, int &hi) {
+        uint64_t n = 1ull << b.size;
+        uint64_t a = k == 0 ? b.addr : (b.addr & ~(n - 1)) + static_cast<uint64_t>(k) * n;
+        uint64_t bus_base = a & ~static_cast<uint64_t>(BUS - 1);
+        lo = static_cast<int>(a - bus_base);
+        hi = static_cast<int>(((a & ~(n - 1)) - bus_base) + n);
+        return bus_base + lo;
+    }
+
+    void grow(uint64_t end) {
+        if (end > TB_DDR_MAX_BYTES) {
+            fail(-1, "access beyond the memory model's TB_DDR_MAX_BYTES");
+            return;
+        }
+        if (end > mem_.size()) {
+            size_t old = mem_.size();
+            mem_.resize(end);
+            for (size_t a = old; a < end; ++a)
+                mem_[a] = static_cast<uint8_t>((a * 0x9E3779B1ull) >> 13);
+        }
+    }
+
+    void check_stable(long cycle) {
+        // A valid, once up, stays up with its payload until ready (AXI4 A3.2.1).
+        Held now{AXI(awvalid) != 0, AXI(awaddr), AXI(awlen),
+                 AXI(arvalid) != 0, AXI(araddr), AXI(arlen)};
+        if (held_.aw && !now.aw) fail(cycle, "awvalid dropped before awready");
+        else if (held_.aw && (now.awaddr != held_.awaddr || now.awlen != held_.awlen))
+            fail(cycle, "AW payload changed before awready");
+        if (held_.ar && !now.ar) fail(cycle, "arvalid dropped before arready");
+        else if (held_.ar && (now.araddr != held_.araddr || now.arlen != held_.arlen))
+            fail(cycle, "AR payload changed before arready");
+        WBeat wnow;
+        for (int k = 0; k < BUS; ++k) {
+            wnow.data[k] = port_byte(AXI(wdata), k);
+            wnow.strb[k] = port_bit(AXI(wstrb), k);
+        }
+        wnow.last = AXI(wlast);
+        if (w_held_ && !AXI(wvalid)) fail(cycle, "wvalid dropped before wready");
+        else if (w_held_ && !same(wnow, w_prev_)) fail(cycle, "W payload changed before wready");
+        now.aw = now.aw && !AXI(awready);
+        now.ar = now.ar && !AXI(arready);
+        held_ = now;
+        w_held_ = AXI(wvalid) && !AXI(wready);
+        w_prev_ = wnow;
+    }
+
+    static bool same(const WBeat &a, const WBeat &b) {
+        for (int k = 0; k < BUS; ++k)
+            if (a.data[k] != b.data[k] || a.strb[k] != b.strb[k]) return false;
+        return a.last == b.last;
+    }
+
+    // The byte range [lo, hi) the accepted bursts cover.
+    void note(const Burst &b) {
+        uint64_t n = 1ull << b.size;
+        uint64_t end = (b.addr & ~(n - 1)) + static_cast<uint64_t>(b.len + 1) * n;
+        if (!touched_ || b.addr < lo_) lo_ = b.addr;
+        if (end > hi_) hi_ = end;
+        touched_ = true;
+    }
+
+    void fail(long cycle, const char *msg) {
+        if (!error_.empty()) return;
+        error_ = std::string("m_axi: ") + msg + " (cycle " +
+                 std::to_string(cycle >= 0 ? cycle : cycle_) + ")";
+    }
+
+    struct Held {
+        bool aw;
+        uint64_t awaddr;
+        int awlen;
+        bool ar;
+        uint64_t araddr;
+        int arlen;
+    };
+
+    Vtop *top_;
+    bool stall_;
+    std::mt19937 rng_;
+    std::uniform_int_distribution<int> coin_{0, 3}, lat_{0, 16}, blat_{0, 8};
+    std::vector<uint8_t> mem_;
+    std::deque<Burst> aw_, ar_, b_;
+    std::deque<WBeat> w_;
+    int w_beat_ = 0, r_beat_ = 0;
+    bool b_shown_ = false, r_shown_ = false, w_held_ = false, touched_ = false;
+    WBeat w_prev_{};
+    Held held_{false, 0, 0, false, 0, 0};
+    uint64_t lo_ = 0, hi_ = 0;
+    long reads_ = 0, writes_ = 0, cycle_ = 0;
+    std::string error_;
+};
+#endif
 
 int main(int argc, char **argv) {
     if (argc < 7) {
@@ -53,6 +363,11 @@ int main(int argc, char **argv) {
     top->s_axil___05Frready = 1;
     top->s_axis___05Ftvalid = 0;
     top->m_axis___05Ftready = 0;
+#ifdef TB_DDR
+    const unsigned mem_seed = static_cast<unsigned>(stall ? std::atoi(argv[7]) : 0);
+    AxiMem axi(top.get(), stall, mem_seed * 2654435761u + 1u);
+    axi.idle();
+#endif
     top->rst = 1;
     for (int k = 0; k < 4; ++k) {
         top->clk = 0; top->eval();
@@ -81,7 +396,17 @@ int main(int argc, char **argv) {
             top->s_axis___05Ftlast = (x == w - 1);
         }
         top->m_axis___05Ftready = !(stall && coin(rng) == 0);
+#ifdef TB_DDR
+        axi.drive(cycle);
+#endif
         top->eval();
+#ifdef TB_DDR
+        axi.update(cycle);
+        if (!axi.error().empty()) {
+            std::fprintf(stderr, "tb_core: %s\n", axi.error().c_str());
+            return 1;
+        }
+#endif
         bool in_x = top->s_axis___05Ftvalid && top->s_axis___05Ftready;
         bool out_x = top->m_axis___05Ftvalid && top->m_axis___05Ftready;
         if (in_x && next % (w * h) == 0) in_sof.push_back(cycle);
@@ -108,6 +433,13 @@ int main(int argc, char **argv) {
         }
     }
     top->final();
+#ifdef TB_DDR
+    if (!axi.idle_now()) {
+        std::fprintf(stderr, "tb_core: m_axi transactions still outstanding 1000 cycles "
+                             "after the last result\n");
+        return 1;
+    }
+#endif
     FILE *o = std::fopen(out_path.c_str(), "wb");
     if (!o) { std::fprintf(stderr, "tb_core: cannot write %s\n", out_path.c_str()); return 2; }
     for (size_t k = 0; k < data.size(); ++k) {
@@ -121,6 +453,11 @@ int main(int argc, char **argv) {
     for (size_t k = 0; k < in_sof.size(); ++k) std::printf("%s%ld", k ? "," : "", in_sof[k]);
     std::printf(" out_sof=");
     for (size_t k = 0; k < out_sof.size(); ++k) std::printf("%s%ld", k ? "," : "", out_sof[k]);
+#ifdef TB_DDR
+    std::printf(" mem_rd=%ld mem_wr=%ld mem_lo=%llu mem_hi=%llu", axi.reads(), axi.writes(),
+                static_cast<unsigned long long>(axi.lo()),
+                static_cast<unsigned long long>(axi.hi()));
+#endif
     std::printf("\n");
     return extra ? 1 : 0;
 }

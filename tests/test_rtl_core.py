@@ -183,6 +183,33 @@ def test_core_verilator_testbench(seed):
     assert len(res.figures["out_sof"]) == n and res.latency > 0
 
 
+@pytest.mark.parametrize("seed", [None, 7], ids=["no-stall", "random-stall"])
+def test_core_verilator_testbench_ddr(seed):
+    """The DDR frame-store build in the Verilator-only testbench, with its AXI4 memory
+    model behind ``m_axi`` (seeded: stalls and response delays on the memory channels
+    too): the same beats the model gives, the history exactly in its region of memory,
+    one write burst per chunk."""
+    from tauflow.rtl.ddr_history import DdrHistory
+    cfg, forest = small_forest()
+    build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
+    h, w = 32, 40
+    frames = frames_of("looming", cfg, cfg.nt + 2, h, w)
+    exe = core_exe(cfg, forest, build, w, h, "core-exe-small-quick-ddr")
+    n = len(frames)
+    res = runner.run_core_exe(exe, frames, n * h * w, seed=seed, run_name=f"s{seed}")
+    want, _ = expected(cfg, forest, frames, True)
+    check(cfg, build, {"beats": [f"{int(v):x}" for v in res.tdata],
+                       "tuser": res.tuser.astype(int).tolist(),
+                       "tlast": res.tlast.astype(int).tolist()}, want, (h, w), n)
+    assert len(res.figures["out_sof"]) == n and res.latency > 0
+    fig = res.figures
+    assert fig["mem_lo"] == 0
+    assert fig["mem_hi"] == DdrHistory.memory_bytes(cfg=cfg, width=w, height=h)
+    chunks = n * h * w // 16                  # the pipeline's DdrHistory: 16-pixel bursts
+    assert fig["mem_wr"] == chunks
+    assert fig["mem_rd"] % (cfg.nt - 1) == 0 and fig["mem_rd"] >= chunks * (cfg.nt - 1)
+
+
 def test_core_malformed_frames():
     """Malformed frames in a stream (a short line, stray pixels after a frame, a frame cut
     short by an early sof, a line whose tlast is missing): one result frame per frame

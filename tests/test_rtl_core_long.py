@@ -33,9 +33,9 @@ def test_army_320x240():
     cfg = DEFAULT
     forest = load_default(cfg)
     model = FixedModel(cfg, forest)
-    # The Verilator-only testbench has no AXI memory: the on-chip frame store (the
-    # external one is checked against AxiRam in test_rtl_core.py).
-    build = BUILDS["default"].replace(name="default-debug", debug=True, frame_store="onchip")
+    # The default build (frame store in DDR: the testbench's AXI4 memory model) with
+    # debug results.
+    build = BUILDS["default"].replace(name="default-debug", debug=True)
     seq = ttc_looming(data.eval_source("Army"), shape=cfg.image_size, ttc0=TTC0, fps=cfg.fps)
     k0 = int(round((TTC0 - 2.5) * cfg.fps)) - cfg.nt + 1
     frames = seq.frames[k0:k0 + cfg.nt + 2]
