@@ -508,8 +508,8 @@ def stage_cycles(cfg, build, width: int, height: int) -> dict[str, float]:
 
 def frame_cycles(cfg, build, width: int, height: int, fill_rows: float) -> float:
     """Cycles per frame estimated from the schedule: the slowest stage's cycles per
-    pixel times ``width * height``, plus the spatial stage's line-window fill and drain,
-    ``fill_rows`` rows of ``width`` pixels at its cycles per pixel, once per frame."""
+    pixel times ``width * height``, plus ``fill_rows`` rows of ``width`` pixels at that
+    rate once per frame (the measured excess: fill and drain, stalls between stages)."""
     c = stage_cycles(cfg, build, width, height)
     return max(c.values()) * width * (height + fill_rows)
 
@@ -517,7 +517,7 @@ def frame_cycles(cfg, build, width: int, height: int, fill_rows: float) -> float
 def frame_rates(cfg, build, sim: dict, fast=None) -> dict:
     """Frame rates at 320 x 240, 640 x 480, 1280 x 720.
 
-    ``fill_rows`` (the spatial stage's per-frame fill and drain) is taken from the
+    ``fill_rows`` (the per-frame excess over the slowest stage) is taken from the
     simulation: ``cycles_per_frame / (c_spatial * W) - H``.  The core frame of a camera
     frame ``W x H`` downsampled by ``f`` is ``W/f x H/f``; its input is ``W * H`` camera
     pixels at one per cycle at most (8-bit AXI4-Stream), so the frame takes
@@ -714,9 +714,9 @@ def _markdown(rep: dict) -> str:
         st = rep["stage_cycles"]
         L += ["Schedule (steady state, `make stages`): " + ", ".join(
             f"{k} {_fmt(v, 2)}" for k, v in st.items()) + " cycles/pixel; the measured "
-            f"figure adds the spatial stage's per-frame line-window fill and drain: "
-            f"{rep['frame_rates']['fill_rows']:.1f} rows of the spatial stage's cycles "
-            "per pixel.", ""]
+            f"frame takes {rep['frame_rates']['fill_rows']:.1f} rows more than the slowest "
+            "stage's cycles per pixel over the frame (per-frame fill and drain, and stalls "
+            "between stages).", ""]
         L += ["| camera frame | route | core frame | cycles/frame | limited by | fps | how |",
               "| --- | --- | --- | ---: | --- | ---: | --- |"]
         for r in rep["frame_rates"]["rows"]:

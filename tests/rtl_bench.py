@@ -10,6 +10,8 @@ import random
 import numpy as np
 from amaranth.sim import Simulator
 
+from conftest import record_beats
+
 __all__ = ["STALLS", "stall_fn", "frame_beats", "plain", "as_columns", "run_stream"]
 
 from tauflow.sim.streams import STALLS  # the three handshake patterns of every data test
@@ -149,8 +151,10 @@ def run_cocotb(component, *, name: str, layout_in, layout_out, inputs: dict,
         f, rem = divmod(k, h * w)
         got = {f_: int(res.out[f_][k]) for f_ in want}
         exp = {f_: int(want[f_][k]) for f_ in want}
+        record_beats(bad.size, n_differing=bad.sum())
         raise AssertionError(f"{bad.sum()} of {bad.size} beats differ from the model; first: "
                              f"frame {f} (y={rem // w}, x={rem % w}): got {got}, model {exp}")
+    record_beats(bad.size)
     return res
 
 

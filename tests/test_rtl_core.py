@@ -24,6 +24,7 @@ from tauflow.rtl.core import ID, Core, out_layout, registers
 from tauflow.sim import runner
 from tauflow.sim.streams import STALLS
 
+from conftest import record_beats, record_count
 from test_rtl_pipeline import QUICK, expected, frames_of, small_forest
 
 
@@ -88,13 +89,17 @@ def check(cfg, build, res, want, shape, n):
             f = lay[name]
             mask = ((1 << f.width) - 1) << f.offset
             got = np.where(want["known"], got, got & ~mask)
+    record_count(len(got), n * h * w)
     assert len(got) == n * h * w
     bad = np.flatnonzero(got != exp)
+    if bad.size:
+        record_beats(got.size, n_differing=bad.size)
     assert bad.size == 0, (f"{bad.size} of {got.size} result beats differ; first at beat "
                            f"{bad[0]}: 0x{got[bad[0]]:x} != 0x{exp[bad[0]]:x}")
     k = np.arange(n * h * w)
     assert res["tuser"] == (k % (h * w) == 0).astype(int).tolist()
     assert res["tlast"] == (k % w == w - 1).astype(int).tolist()
+    record_beats(got.size)
 
 
 @pytest.mark.parametrize("pause", STALLS)
@@ -243,6 +248,7 @@ def test_core_malformed_frames():
     exp = pack(cfg, True, want).reshape(n, h * w)
     invalid = fixed.INVALID(cfg)
     last_bad = max(bad)
+    exact = 0                        # beats of the frames compared whole with the model
     for j in range(n):
         codes = np.array([int(v) & 0xFF for v in got[j]])     # code and valid bit
         if j < cfg.nt - 1:
@@ -258,8 +264,10 @@ def test_core_malformed_frames():
             assert ok.all(), f"frame {j}: a result neither invalid nor the model's"
         else:
             assert np.array_equal(got[j], exp[j]), f"frame {j} differs"
+            exact += got[j].size
     assert any((exp[j] & 0xFF != invalid).any() for j in range(last_bad + 1, n)
                if any(b < j <= b + cfg.nt - 1 for b in bad)), "the invalid rule was not tested"
+    record_beats(exact)
     assert n >= last_bad + cfg.nt + 2
     regs = res["regs"]
     assert regs[str(off["FRAMES_IN"])][0] == n and regs[str(off["FRAMES_OUT"])][0] == n
@@ -298,6 +306,7 @@ def switch_point(cfg, res, old: dict, new: dict, n: int) -> tuple[int, list[str]
     assert "new" in which, "the new setting never took effect"
     first = cfg.nt - 1 + which.index("new")
     assert "old" not in which[first - cfg.nt + 1:], "old results after new ones"
+    record_beats(got[cfg.nt - 1:].size)     # each beat equal to one setting's model
     return first, which
 
 

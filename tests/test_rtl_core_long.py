@@ -7,7 +7,8 @@ frames of the Section 3.2 Army sequence (camera approaching from 4.5 s at 30 fps
 starting where the TTC is about 2.5 s.  Every result beat must equal the fixed model's;
 the global-average TTC per frame (``tauflow.model.ttc.global_ttc``) of the RTL's codes
 must equal the model's, and lie near the ground truth.  Prints the measured cycles per
-pixel and latency.
+pixel and latency, and keeps the result beats in ``build/regress/army_320x240.npz``
+(the notebook's full-configuration panel).
 """
 
 from __future__ import annotations
@@ -25,6 +26,8 @@ from tauflow.model.sequences import ttc_looming
 from tauflow.rtl.core import Core, out_layout
 from tauflow.rtl.pipeline import BUILDS
 from tauflow.sim import runner
+
+from conftest import record_beats
 
 pytestmark = pytest.mark.slow
 
@@ -56,8 +59,10 @@ def test_army_320x240():
     vx, vy, ds = field("vx"), field("vy"), field("div_s")
     assert (codes[:cfg.nt - 1] == fixed.INVALID(cfg)).all()
     got_ttc, want_ttc, gt = [], [], []
+    compared = 0
     for r in model.run(frames):
         k = r.frame
+        compared += codes[k].size
         for name, got in (("ttc", codes[k]), ("vx", vx[k]), ("vy", vy[k]), ("div_s", ds[k])):
             bad = np.argwhere(got != r.codes[name])
             assert bad.size == 0, (f"frame {k} {name}: {len(bad)} pixels differ, first "
@@ -66,10 +71,17 @@ def test_army_320x240():
         got_ttc.append(ttc_mod.global_ttc(fixed.ttc_from_code(codes[k], cfg), cfg))
         want_ttc.append(ttc_mod.global_ttc(r.ttc, cfg))
         gt.append(float(seq.ttc[k0 + k]))
+    record_beats(compared)
     assert got_ttc == want_ttc
     assert np.all(np.abs(np.array(got_ttc) - np.array(gt)) < 0.5), (got_ttc, gt)
     assert np.array_equal(res.tuser.reshape(n, -1)[:, 0], np.ones(n))
     per_px = res.cycles_per_frame() / (h * w)
+    # For the notebook's full-configuration panel (notebooks/compare.ipynb).
+    out = runner.ROOT / "build" / "regress"
+    out.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out / "army_320x240.npz", tdata=res.tdata, k0=k0, n=n,
+                        rtl_ttc=np.array(got_ttc), model_ttc=np.array(want_ttc),
+                        gt=np.array(gt), cycles_per_pixel=per_px, latency=res.latency)
     print(f"\nArmy 320x240: global TTC RTL {np.round(got_ttc, 3).tolist()} s, ground truth "
           f"{np.round(gt, 3).tolist()} s; {per_px.mean():.2f} cycles/pixel, latency "
           f"{res.latency} cycles")

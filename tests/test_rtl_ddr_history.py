@@ -40,6 +40,8 @@ from tauflow.rtl.ddr_history import DdrHistory
 from tauflow.sim import runner
 from tauflow.sim.streams import STALLS
 
+from conftest import record_beats, record_count
+
 CONFIGS = {"small": small_config(), "default": DEFAULT}
 
 
@@ -198,11 +200,13 @@ def test_ddr_history_amaranth(h, p_stall):
                             seed=7)
     win, full = expected(dogs, cfg)
     n, pixels = len(dogs), h * w
+    record_count(len(got), dogs.size)
     assert len(got) == dogs.size
     for k, g in enumerate(got):
         want = {"win": win[k].tolist(), "full": int(full[k]), "sof": int(k % pixels == 0),
                 "eol": int(k % w == w - 1)}
         assert g == want, (k, g, want)
+    record_beats(len(got))
     banks = cfg.nt - 1
     for b in range(banks):
         f = max(f for f in range(n) if f % banks == b)
@@ -246,7 +250,10 @@ def run(key, stall, *, frames=None, seed=1, fault="none"):
          "timeout": 60 * dogs.size * cfg.nt + 5000, "fault": fault}
     rdir = runner.run(dut, name=f"ddr-history-{key}", test_module="test_ddr_history",
                       data=d)
-    return json.loads((rdir / "result.json").read_text())
+    res = json.loads((rdir / "result.json").read_text())
+    # sim/test_ddr_history.py compared every beat before saving the result
+    record_beats(res["pixels"])
+    return res
 
 
 #: Upper bounds of the steady-state cycles per pixel without stalls (AxiRam model:

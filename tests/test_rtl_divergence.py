@@ -26,6 +26,7 @@ from tauflow.rtl.smooth import Smooth
 from tauflow.sim import runner
 from tauflow.sim.payload import Codec
 
+from conftest import record_beats
 from rtl_bench import STALLS, cycles_per_pixel, frame_beats, run_cocotb, run_stream
 
 #: Flow (and leaf) widths the data tests run at: the configured one and a narrower one.
@@ -84,6 +85,7 @@ def test_divergence_random(flow_bits, stall):
     got, _ = run_stream(Divergence(cfg=cfg, width=w, height=h), beats, len(beats),
                         stall_in=stall, stall_out=stall, seed=6)
     assert got == want
+    record_beats(len(got))
 
 
 def smooth_inputs(cfg, shape, seed: int):
@@ -117,6 +119,7 @@ def test_smooth_random(flow_bits, stall):
     got, _ = run_stream(Smooth(cfg=cfg, width=w, height=h), beats, len(beats),
                         stall_in=stall, stall_out=stall, seed=10)
     assert got == want
+    record_beats(len(got))
 
 
 @pytest.mark.parametrize("stage", ["divergence", "smooth"])
@@ -150,6 +153,7 @@ def test_smooth_amaranth_default_window_on_small_frame():
     want = frame_beats({"div_s": ds[None], "valid": valid[None]}, (h, w), 1)
     got, _ = run_stream(Smooth(cfg=DEFAULT, width=w, height=h), beats, len(beats))
     assert got == want
+    record_beats(len(got))
 
 
 # --- cocotb + Verilator ----------------------------------------------------------------
@@ -288,3 +292,4 @@ def test_chain_flow_to_ttc_amaranth(flow_bits):
     assert len(np.unique(codes)) > 5
     got, _ = run_stream(Chain(), beats, len(beats), stall_in="random", stall_out="random")
     assert got == frame_beats({"ttc": codes}, (h, w), 2)
+    record_beats(len(got))

@@ -18,6 +18,7 @@ from tauflow.rtl.dog import DoG
 from tauflow.rtl.layouts import dog_layout, pixel_layout
 from tauflow.sim import runner
 
+from conftest import record_beats
 from rtl_bench import STALLS, cycles_per_pixel, frame_beats, run_cocotb, run_stream
 
 CONFIGS = {"small": small_config(), "default": DEFAULT}
@@ -51,6 +52,7 @@ def test_dog_amaranth_small(stall, mults):
     beats = frame_beats({"pixel": frames}, (h, w), 2)
     got, _ = run_stream(dut, beats, len(beats), stall_in=stall, stall_out=stall, seed=3)
     assert got == _expected(frames, cfg)
+    record_beats(len(got))
 
 
 def test_dog_amaranth_latency():
@@ -72,6 +74,7 @@ def test_dog_amaranth_frame_smaller_than_window():
     beats = frame_beats({"pixel": frames}, (3, 4), 2)
     got, _ = run_stream(DoG(cfg=cfg, width=4, height=3), beats, len(beats))
     assert got == _expected(frames, cfg)
+    record_beats(len(got))
 
 
 # --- cocotb + Verilator ----------------------------------------------------------------

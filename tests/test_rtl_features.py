@@ -26,6 +26,7 @@ from tauflow.rtl.layouts import energy_layout, forest_in_layout
 from tauflow.sim import runner
 
 import rtl_bench
+from conftest import record_beats, record_count
 
 from test_rtl_spatial import random_temporal, real_temporal
 
@@ -87,6 +88,7 @@ def check(out: dict, e, cfg):
     want = expected(e, cfg)
     cols = columns(e)
     want["sof"], want["eol"] = cols["sof"], cols["eol"]
+    record_count(len(out["sof"]), len(e))
     assert len(out["sof"]) == len(e)
     bad = np.zeros(len(e), bool)
     for k, v in want.items():
@@ -96,8 +98,10 @@ def check(out: dict, e, cfg):
         k = int(np.flatnonzero(bad)[0])
         got = {f: np.asarray(out[f])[k].tolist() for f in want}
         exp = {f: np.asarray(want[f])[k].tolist() for f in want}
+        record_beats(bad.size, n_differing=bad.sum())
         raise AssertionError(f"{bad.sum()} of {bad.size} beats differ; first beat {k}: "
                              f"got {got}, model {exp}, energies {e[k].tolist()}")
+    record_beats(bad.size)
 
 
 def test_plan():
@@ -267,6 +271,7 @@ def test_spatial_features_chain_amaranth():
     for k, (fx_, fy_, ox, oy) in enumerate(got):
         assert fx_ == want["feat_x"][k].tolist() and fy_ == want["feat_y"][k].tolist()
         assert (ox, oy) == (want["ok_x"][k], want["ok_y"][k])
+    record_beats(len(got))
 
 
 @pytest.mark.parametrize("cycles", [60, 3, 1])
@@ -312,4 +317,5 @@ def test_threshold_taken_with_each_pixel(cycles):
     sim.run()
     want = list(zip((tx >= thr).astype(int).tolist(), (ty >= thr).astype(int).tolist()))
     assert got == want
+    record_beats(len(got))
     assert 0 < sum(g[0] for g in got) < len(got)

@@ -25,6 +25,8 @@ from tauflow.rtl.forest import Forest, forest_cycles, forest_worst_case
 from tauflow.rtl.tree_engine import TreeEngine, node_depth
 from tauflow.sim import runner
 
+from conftest import record_beats
+
 #: Build settings ``(walkers, lanes)`` under test: one lane with one or two walkers,
 #: three lanes of one walker (two lanes share a memory copy, the third has its own) and
 #: the fast build's three lanes of two walkers (three copies).
@@ -327,6 +329,7 @@ def test_forest_saturates(walkers, lanes):
     assert np.array_equal(got[:, 0], vx) and np.array_equal(got[:, 1], vy)
     k = np.arange(n)
     assert np.array_equal(got[:, 2], k & 1) and np.array_equal(got[:, 3], (k >> 1) & 1)
+    record_beats(len(got))
 
 
 # --- cocotb + Verilator ------------------------------------------------------------------
@@ -346,6 +349,9 @@ def run_stream_forest(which, walkers, lanes, stall_in, stall_out, testcase="fore
                      name=build_name(which, walkers, lanes), test_module="test_forest",
                      testcase=testcase, data=data)
     res = json.loads((out / "result.json").read_text())
+    # sim/test_forest.py compared every output of each stream (all the samples) with the
+    # model before saving the result
+    record_beats(len(res["streams"]) * len(data["ok_x"]))
     if stall_in == "none" and stall_out == "none":
         n = len(data["interval"])
         assert res["cycles_per_pixel"] == pytest.approx(data["interval"][:n - 1].mean())
@@ -438,6 +444,7 @@ def test_forest_schedule_amaranth(walkers, lanes):
     vx, vy, interval, latency = expected(cfg, qf, fx[:n], fy[:n], walkers, lanes)
     got = run_forest(cfg, qf, fx[:n], fy[:n], walkers, lanes)
     assert np.array_equal(got[:, 0], vx) and np.array_equal(got[:, 1], vy)
+    record_beats(len(got))
     t_in, t_out = run_forest.cycles
     assert np.array_equal(np.diff(t_in), interval[:-1])
     assert np.array_equal(t_out - t_in, latency)
@@ -462,6 +469,7 @@ def test_forest_worst_case_throughput():
     assert (depth == cfg.max_depth).all()
     got = run_forest(cfg, qf, fx, fy, walkers, lanes)
     assert np.array_equal(got[:, 0], vx) and np.array_equal(got[:, 1], vy)
+    record_beats(len(got))
     t_in, t_out = run_forest.cycles
     assert np.array_equal(np.diff(t_in), interval[:-1])
     assert np.array_equal(t_out - t_in, latency)

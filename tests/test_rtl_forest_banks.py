@@ -31,6 +31,8 @@ from tauflow.rtl.forest import Forest, forest_cycles
 from tauflow.rtl.tree_engine import TreeEngine, node_depth
 from tauflow.sim import runner
 
+from conftest import record_beats, record_count
+
 from test_rtl_forest import (SETTING_IDS, SETTINGS, STALL_CASES, random_qforest,
                              small_set)
 
@@ -227,6 +229,7 @@ def run_banked(sc, walkers, lanes):
 
 
 def check_banked(sc, got, t_in, t_out, done):
+    record_count(len(got), len(sc["fx"]))
     assert len(got) == len(sc["fx"])
     for p, end in zip(sc["phases"], done):
         # the last word is in the memory from cycle end + 2 (3 if delayed a cycle)
@@ -234,6 +237,7 @@ def check_banked(sc, got, t_in, t_out, done):
     bad = np.flatnonzero((got[:, 0] != sc["vx"]) | (got[:, 1] != sc["vy"]))
     assert not len(bad), f"{len(bad)} outputs differ, first at pixels {bad[:5]}"
     assert np.array_equal(got[:, 2], sc["okx"]) and np.array_equal(got[:, 3], sc["oky"])
+    record_beats(len(got))
     assert np.array_equal(np.diff(t_in), sc["interval"][:-1])
     assert np.array_equal(t_out - t_in, sc["latency"])
 
@@ -381,7 +385,10 @@ def run_cocotb_banked(sc, walkers, lanes, stall_in, stall_out):
     out = runner.run(Forest(sc["cfg"], sc["qf"], walkers=walkers, lanes=lanes, banks=2),
                      name=build_name(walkers, lanes), test_module="test_forest",
                      testcase="forest_banks", data=data)
-    return json.loads((out / "result.json").read_text())
+    res = json.loads((out / "result.json").read_text())
+    # sim/test_forest.py compared every output with the model before saving the result
+    record_beats(len(res["streams"]) * len(data["ok_x"]))
+    return res
 
 
 @pytest.mark.parametrize("stall_in,stall_out", STALL_CASES)

@@ -18,6 +18,8 @@ from amaranth.sim import Simulator
 from tauflow.model.config import small_config
 from tauflow.rtl.framer import FrameError, Framer
 
+from conftest import record_beats, record_count
+
 W, H = 6, 4
 
 
@@ -99,6 +101,7 @@ def check(packets, stall):
     want_frames, want_errors = mend(packets)
     got, errors = run(packets, stall=stall, seed=3)
     n = len(want_frames)
+    record_count(len(got), n * H * W)
     assert len(got) == n * H * W, f"{len(got)} beats for {n} frames"
     px = np.array([g[0] for g in got]).reshape(n, H, W)
     assert np.array_equal(px, np.array(want_frames))
@@ -107,6 +110,7 @@ def check(packets, stall):
     assert [g[2] for g in got] == (k % W == W - 1).astype(int).tolist()
     # Strays are reported once per dropped pixel; the rest once per malformation.
     assert errors == want_errors
+    record_beats(len(got))
 
 
 def case(name):
@@ -147,6 +151,8 @@ def test_framer_mends(name, stall):
 def test_framer_one_pixel_frame_is_padded():
     """A sof on a single-pixel packet: short line, then the next sof cuts the frame."""
     got, errors = run([([9], True)] + good(1)[1], stall=False)
+    record_count(len(got), 2 * H * W)
     assert len(got) == 2 * H * W
     assert got[0] == (9, 1, 0) and all(g[0] == 0 for g in got[1:H * W])
+    record_beats(H * W)                # the padded frame; the second is not compared
     assert errors == [FrameError.SHORT_LINE, FrameError.EARLY_SOF]

@@ -28,9 +28,12 @@ from tauflow.rtl.pipeline import BUILDS, Build, Pipeline
 from tauflow.sim import runner
 from tauflow.sim.streams import STALLS
 
+from conftest import record_beats
+
 #: A quick build of the small configuration (the default build's banks are sized for
-#: the full one and would leave the small one at tens of cycles per pixel).
-QUICK = Build(name="quick", temporal_mults=4, spatial_cycles=4, feature_cycles=4, walkers=2,
+#: the full one and would leave the small one at tens of cycles per pixel).  Its
+#: spatial stage is the folded one, as the default build's (``ns`` = 9 <= 10 cycles).
+QUICK = Build(name="quick", temporal_mults=4, spatial_cycles=10, feature_cycles=4, walkers=2,
               frame_store="onchip")
 
 
@@ -113,8 +116,11 @@ def check(res, want, shape):
         if f in ("vx", "vy", "div_s"):
             got, exp = got[want["known"]], exp[want["known"]]
         bad = np.flatnonzero(got != exp)
+        if bad.size:
+            record_beats(n, n_differing=bad.size)
         assert bad.size == 0, (f"{f}: {bad.size} of {got.size} beats differ; first at "
                                f"beat {bad[0]}: {got[bad[0]]} != {exp[bad[0]]}")
+    record_beats(n)
 
 
 @pytest.mark.parametrize("stall", STALLS)
@@ -138,11 +144,11 @@ def test_pipeline_results_only(kind):
 
 
 @pytest.mark.parametrize("stall", ["none", "random"])
-def test_pipeline_folded_spatial(stall):
-    """The folded spatial stage (memory windows, rtl/folded.py: the default build's at the
-    full configuration) in the whole pipeline: ``spatial_cycles >= ns``."""
+def test_pipeline_parallel_spatial(stall):
+    """The parallel spatial stage (register windows, rtl/spatial_energy.py: the fast
+    build's) in the whole pipeline: ``spatial_cycles < ns``."""
     cfg, forest = small_forest()
-    build = QUICK.replace(name="quick-folded", spatial_cycles=cfg.ns + 1, debug=True)
+    build = QUICK.replace(name="quick-parallel", spatial_cycles=4, debug=True)
     frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
     res, want, shape = run_pipeline(cfg, forest, frames, build, stall=stall, seed=5)
     check(res, want, shape)
@@ -150,7 +156,7 @@ def test_pipeline_folded_spatial(stall):
     if stall == "none":
         h, w = shape
         per_frame = np.diff(res.cycles_out[::h * w]) / (h * w)
-        print(f"folded spatial pipeline: {per_frame.round(2).tolist()} cycles/pixel per frame")
+        print(f"parallel spatial pipeline: {per_frame.round(2).tolist()} cycles/pixel per frame")
 
 
 def test_pipeline_downsample():

@@ -27,6 +27,7 @@ from tauflow.rtl.spatial_energy import SpatialEnergy, gabor_plan, gabor_terms
 from tauflow.sim import runner
 
 import rtl_bench
+from conftest import record_beats, record_count
 
 CONFIGS = {"small": small_config(), "default": DEFAULT}
 STALLS = ("none", "periodic", "random")
@@ -87,6 +88,7 @@ def check(out: dict, re, im, cfg):
     want = {"ex": ex.transpose(0, 2, 3, 1).reshape(-1, nf),
             "ey": ey.transpose(0, 2, 3, 1).reshape(-1, nf),
             "sof": cols["sof"], "eol": cols["eol"]}
+    record_count(len(out["sof"]), n * h * w)
     assert len(out["sof"]) == n * h * w
     bad = np.zeros(n * h * w, bool)
     for k, v in want.items():
@@ -95,12 +97,14 @@ def check(out: dict, re, im, cfg):
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         f, rem = divmod(k, h * w)
+        record_beats(bad.size, n_differing=bad.sum())
         raise AssertionError(
             f"{bad.sum()} of {bad.size} beats differ; first frame {f} (y={rem // w}, "
             f"x={rem % w}): got ex={np.asarray(out['ex'])[k].tolist()} "
             f"ey={np.asarray(out['ey'])[k].tolist()} sof={out['sof'][k]} "
             f"eol={out['eol'][k]}; model ex={want['ex'][k].tolist()} "
             f"ey={want['ey'][k].tolist()}")
+    record_beats(bad.size)
 
 
 def test_schedule():

@@ -33,6 +33,7 @@ from tauflow.rtl.temporal_gabor import TemporalGabor, temporal_schedule, tempora
 from tauflow.sim import runner
 
 import rtl_bench
+from conftest import record_beats, record_count
 
 CONFIGS = {"small": small_config(), "default": DEFAULT}
 STALLS = ("none", "periodic", "random")
@@ -127,6 +128,7 @@ def check(got, dogs, cfg):
     """Every beat's framing and ``full``; the codes of every full beat."""
     n, h, w = dogs.shape
     re, im, full = expected(dogs, cfg)
+    record_count(len(got), dogs.size)
     assert len(got) == dogs.size
     bad = []
     for k, g in enumerate(got):
@@ -139,6 +141,7 @@ def check(got, dogs, cfg):
             want["re"], want["im"] = g["re"], g["im"]
         if g != want:
             bad.append((f, y, x, g, want))
+    record_beats(len(got), n_differing=len(bad))
     assert not bad, f"{len(bad)} of {len(got)} beats differ; first {bad[0]}"
 
 
@@ -239,7 +242,10 @@ def run_cocotb(config, width, height, mults, stall, dogs, *, seed=1):
          "timeout": 40 * (n * cyc + 1000), "drain": 4 * cyc + 100}
     rdir = runner.run(dut, name=f"temporal-{config}-{width}x{height}-m{mults}",
                       test_module="test_temporal", data=d)
-    return json.loads((rdir / "stats.json").read_text())
+    stats = json.loads((rdir / "stats.json").read_text())
+    # sim/test_temporal.py compared every beat with the model before writing the stats
+    record_beats(stats["pixels"])
+    return stats
 
 
 _SLOW = pytest.mark.slow  # Verilator builds of a minute or more on the 2-core machine

@@ -12,6 +12,7 @@ from tauflow.rtl.layouts import div_s_layout, ttc_layout
 from tauflow.rtl.ttc_lut import TtcLut
 from tauflow.sim import runner
 
+from conftest import record_beats
 from rtl_bench import STALLS, frame_beats, run_cocotb, run_stream
 
 
@@ -46,6 +47,7 @@ def test_ttc_lut(cfg, cal, stall):
     got, _ = run_stream(TtcLut(cfg=cfg, cal=cal), beats, len(beats), stall_in=stall,
                         stall_out=stall, seed=2)
     assert got == want
+    record_beats(len(got))
 
 
 # --- cocotb + Verilator ----------------------------------------------------------------
