@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from amaranth.hdl import EnableInserter, Module, Mux, Shape, Signal, signed
+from amaranth.hdl import EnableInserter, Module, Mux, Shape, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.memory import Memory
@@ -26,8 +26,9 @@ from tauflow.model import fixed
 from tauflow.model.config import Config
 from tauflow.model.fixedpoint import bits_for
 
-from .arith import delay, round_shift, saturate
+from .arith import delay, interval, round_shift, saturate
 from .layouts import element_layout, energies_shape, energy_layout, shape_of, temporal_layout
+from .spatial_energy import SpatialEnergy, fork, join
 
 __all__ = ["FoldedFilter", "FoldedSpatialEnergy", "combine_groups", "combine_plan",
            "combine_period", "spatial_stage"]
@@ -332,7 +333,8 @@ class FoldedFilter(wiring.Component):
             coef2.append(c2)
 
         # Accumulator width: every sum over a window of full-scale elements.
-        mx = max(abs(interval_lo(code)), interval_hi(code))
+        c_lo, c_hi = interval(code)
+        mx = max(-c_lo, c_hi)
         bound = max(mx * (abs(cs[0]) + 2 * sum(abs(v) for v in cs[1:]) +
                           2 * sum(abs(v) for v in cd[1:])) for cs, cd in banks)
         acc_shape = signed(bits_for(-bound, bound))
@@ -438,11 +440,11 @@ class FoldedFilter(wiring.Component):
                 for n in range(4):
                     with dp.Case(n):
                         dp.d.sync += opnd.eq(rs[n])
-            sq = Signal(unsigned_of(2 * sp.width), name=f"l{li}_sq")
+            sq = Signal(unsigned(2 * sp.width), name=f"l{li}_sq")
             sq_v = Signal(name=f"l{li}_sq_v")
             usq2 = Signal(range(t_end + 1), name=f"l{li}_usq2")
             dp.d.sync += [sq.eq(opnd * opnd), sq_v.eq(sqv), usq2.eq(usq)]
-            e_acc = Signal(unsigned_of(2 * sp.width), name=f"l{li}_eacc")
+            e_acc = Signal(unsigned(2 * sp.width), name=f"l{li}_eacc")
             with dp.If(sq_v & ~usq2[0]):
                 dp.d.sync += e_acc.eq(sq)
             with dp.If(sq_v & usq2[0]):
@@ -453,21 +455,6 @@ class FoldedFilter(wiring.Component):
                         if f:
                             with dp.Case(2 * g + 1):
                                 dp.d.sync += energies[(c_cnt - f) * S + s].eq(e_acc + sq)
-
-
-def interval_lo(shape) -> int:
-    s = Shape.cast(shape)
-    return -(1 << (s.width - 1)) if s.signed else 0
-
-
-def interval_hi(shape) -> int:
-    s = Shape.cast(shape)
-    return (1 << (s.width - 1)) - 1 if s.signed else (1 << s.width) - 1
-
-
-def unsigned_of(width: int):
-    from amaranth.hdl import unsigned
-    return unsigned(width)
 
 
 class FoldedSpatialEnergy(wiring.Component):
@@ -544,29 +531,7 @@ class FoldedSpatialEnergy(wiring.Component):
         m.submodules.v_gauss = v_gauss = filt("x", "gauss", t_code)
         m.submodules.v_gabor = v_gabor = filt("y", "gabor", m_code)
 
-        # Fork: each channel takes the beat once; the input moves when both have.
-        elem = Signal(element_layout(data.ArrayLayout(t_code, nsig)))
-        for q in range(nsig):
-            src = self.i.payload.re[q] if q < F else self.i.payload.im[q - F + 1]
-            m.d.comb += elem.data[q].eq(src)
-        m.d.comb += [elem.sof.eq(self.i.payload.sof), elem.eol.eq(self.i.payload.eol)]
-        h_done, v_done = Signal(), Signal()
-        h_ok = h_gauss.i.ready | h_done
-        v_ok = v_gap.w_rdy | v_done
-        m.d.comb += [
-            h_gauss.i.valid.eq(self.i.valid & ~h_done),
-            h_gauss.i.payload.eq(elem),
-            v_gap.w_en.eq(self.i.valid & ~v_done),
-            v_gap.w_data.eq(elem.as_value()),
-            self.i.ready.eq(h_ok & v_ok),
-        ]
-        with m.If(self.i.valid & h_ok & v_ok):
-            m.d.sync += [h_done.eq(0), v_done.eq(0)]
-        with m.Else():
-            with m.If(h_gauss.i.valid & h_gauss.i.ready):
-                m.d.sync += h_done.eq(1)
-            with m.If(v_gap.w_en & v_gap.w_rdy):
-                m.d.sync += v_done.eq(1)
+        fork(m, self.i, data.ArrayLayout(t_code, nsig), F, h_gauss.i, v_gap)
 
         m.d.comb += [h_gap.w_data.eq(h_gauss.o.payload.as_value()),
                      h_gap.w_en.eq(h_gauss.o.valid), h_gauss.o.ready.eq(h_gap.w_rdy),
@@ -576,17 +541,7 @@ class FoldedSpatialEnergy(wiring.Component):
                      v_gap.r_en.eq(v_gauss.i.ready)]
         wiring.connect(m, v_gauss.o, v_gabor.i)
 
-        # Join: both channels' beats of a pixel leave together.
-        both = h_gabor.o.valid & v_gabor.o.valid
-        m.d.comb += [
-            self.o.valid.eq(both),
-            h_gabor.o.ready.eq(self.o.ready & v_gabor.o.valid),
-            v_gabor.o.ready.eq(self.o.ready & h_gabor.o.valid),
-            self.o.payload.ex.eq(h_gabor.o.payload.data),
-            self.o.payload.ey.eq(v_gabor.o.payload.data),
-            self.o.payload.sof.eq(h_gabor.o.payload.sof),
-            self.o.payload.eol.eq(h_gabor.o.payload.eol),
-        ]
+        join(m, h_gabor.o, v_gabor.o, self.o)
         return m
 
 
@@ -594,5 +549,4 @@ def spatial_stage(cfg: Config, cycles: int):
     """The spatial stage class for ``cycles`` per pixel: :class:`FoldedSpatialEnergy`
     (memory windows, one element a cycle) from ``cfg.ns`` cycles up, the parallel
     :class:`~.spatial_energy.SpatialEnergy` (register windows) below."""
-    from .spatial_energy import SpatialEnergy
     return FoldedSpatialEnergy if cycles >= cfg.ns else SpatialEnergy

@@ -554,29 +554,7 @@ class SpatialEnergy(wiring.Component):
         m.submodules.v_ywin = v_ywin = LineWindow(size=n, elem=m_elem, width=w, height=h)
         m.submodules.v_gabor = v_gabor = GaborEnergy(cfg=cfg, cycles=self._req)
 
-        # Fork: each channel takes the beat once; the input moves when both have.
-        elem = Signal(element_layout(t_elem))
-        for j in range(n_sig):
-            src = self.i.payload.re[j] if j < F else self.i.payload.im[j - F + 1]
-            m.d.comb += elem.data[j].eq(src)
-        m.d.comb += [elem.sof.eq(self.i.payload.sof), elem.eol.eq(self.i.payload.eol)]
-        h_done, v_done = Signal(), Signal()
-        h_ok = h_ywin.i.ready | h_done
-        v_ok = v_gap.w_rdy | v_done
-        m.d.comb += [
-            h_ywin.i.valid.eq(self.i.valid & ~h_done),
-            h_ywin.i.payload.eq(elem),
-            v_gap.w_en.eq(self.i.valid & ~v_done),
-            v_gap.w_data.eq(elem.as_value()),
-            self.i.ready.eq(h_ok & v_ok),
-        ]
-        with m.If(self.i.valid & h_ok & v_ok):
-            m.d.sync += [h_done.eq(0), v_done.eq(0)]
-        with m.Else():
-            with m.If(h_ywin.i.valid & h_ywin.i.ready):
-                m.d.sync += h_done.eq(1)
-            with m.If(v_gap.w_en & v_gap.w_rdy):
-                m.d.sync += v_done.eq(1)
+        fork(m, self.i, t_elem, F, h_ywin.i, v_gap)
 
         wiring.connect(m, h_ywin.o, h_gauss.i)
         fifo_link(h_gap, h_gauss.o, h_xwin.i)
@@ -588,15 +566,47 @@ class SpatialEnergy(wiring.Component):
         wiring.connect(m, v_gauss.o, v_ywin.i)
         wiring.connect(m, v_ywin.o, v_gabor.i)
 
-        # Join: both channels' beats of a pixel leave together.
-        both = h_gabor.o.valid & v_gabor.o.valid
-        m.d.comb += [
-            self.o.valid.eq(both),
-            h_gabor.o.ready.eq(self.o.ready & v_gabor.o.valid),
-            v_gabor.o.ready.eq(self.o.ready & h_gabor.o.valid),
-            self.o.payload.ex.eq(h_gabor.o.payload.data),
-            self.o.payload.ey.eq(v_gabor.o.payload.data),
-            self.o.payload.sof.eq(h_gabor.o.payload.sof),
-            self.o.payload.eol.eq(h_gabor.o.payload.eol),
-        ]
+        join(m, h_gabor.o, v_gabor.o, self.o)
         return m
+
+
+def fork(m, src, elem_layout, n_pos: int, h_sink, v_fifo):
+    """The temporal beat on ``src`` (``re[0..F-1]``, ``im[1..F-1]`` as the ``2F - 1``
+    elements of ``elem_layout``, ``F = n_pos``) to both channels: the stream ``h_sink``
+    and the FIFO ``v_fifo``; each takes it once, the input moves when both have."""
+    elem = Signal(element_layout(elem_layout))
+    for j in range(2 * n_pos - 1):
+        v = src.payload.re[j] if j < n_pos else src.payload.im[j - n_pos + 1]
+        m.d.comb += elem.data[j].eq(v)
+    m.d.comb += [elem.sof.eq(src.payload.sof), elem.eol.eq(src.payload.eol)]
+    h_done, v_done = Signal(), Signal()
+    h_ok = h_sink.ready | h_done
+    v_ok = v_fifo.w_rdy | v_done
+    m.d.comb += [
+        h_sink.valid.eq(src.valid & ~h_done),
+        h_sink.payload.eq(elem),
+        v_fifo.w_en.eq(src.valid & ~v_done),
+        v_fifo.w_data.eq(elem.as_value()),
+        src.ready.eq(h_ok & v_ok),
+    ]
+    with m.If(src.valid & h_ok & v_ok):
+        m.d.sync += [h_done.eq(0), v_done.eq(0)]
+    with m.Else():
+        with m.If(h_sink.valid & h_sink.ready):
+            m.d.sync += h_done.eq(1)
+        with m.If(v_fifo.w_en & v_fifo.w_rdy):
+            m.d.sync += v_done.eq(1)
+
+
+def join(m, h_src, v_src, dst):
+    """Both channels' energies of a pixel (streams ``h_src``, ``v_src``) leave together
+    on ``dst`` (:func:`~.layouts.energy_layout`); the framing is the horizontal one's."""
+    m.d.comb += [
+        dst.valid.eq(h_src.valid & v_src.valid),
+        h_src.ready.eq(dst.ready & v_src.valid),
+        v_src.ready.eq(dst.ready & h_src.valid),
+        dst.payload.ex.eq(h_src.payload.data),
+        dst.payload.ey.eq(v_src.payload.data),
+        dst.payload.sof.eq(h_src.payload.sof),
+        dst.payload.eol.eq(h_src.payload.eol),
+    ]
