@@ -942,7 +942,7 @@ def sweep(*, out: Path = OUT, width: int = 320, height: int = 240, store: str = 
     out.mkdir(parents=True, exist_ok=True)
     if fill_rows is None:
         prev = out / "report.json"
-        fill_rows = 22.3
+        fill_rows = 0.0
         if prev.exists():
             fr = json.loads(prev.read_text()).get("frame_rates")
             if fr:
@@ -993,8 +993,8 @@ def _sweep_markdown(res: dict) -> str:
     L = ["# tauflow core: scalability sweep", "",
          f"Generated {res['generated']}; core frame {res['width']}x{res['height']}, frame "
          f"store {res['frame_store']}. Resources: Yosys synth_xilinx per stage, summed "
-         "(estimates). Frame rate: the schedule's slowest stage plus the spatial stage's "
-         f"fill ({res['fill_rows']:.1f} rows, measured on the default build) at each "
+         "(estimates). Frame rate: the schedule's slowest stage plus the per-frame "
+         f"excess ({res['fill_rows']:.1f} rows, measured on the default build) at each "
          "build's clock: an estimate, not simulated per point. Accuracy: global MAE "
          "(px/frame) of the fixed-point model on the Table 1 protocol "
          f"(Middlebury images: {res['images']}); parallelism changes are bit-identical to "
