@@ -1032,23 +1032,24 @@ def _sweep_plots(res: dict, out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     rows = res["rows"]
-    fig, axes = plt.subplots(1, 4, figsize=(16, 4))
-    for ax, key, label in zip(axes, ("LUT", "DSP48E1", "RAMB36"),
-                              ("LUTs", "DSP48E1", "RAMB36 equivalents")):
-        for r in rows:
-            ax.scatter(r["resources"][key], r["mae"])
-            ax.annotate(r["label"], (r["resources"][key], r["mae"]), fontsize=8)
-        ax.set_xlabel(f"{label} (Yosys estimate)")
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.4))
+    panels = [(r_key, f"{label} (Yosys estimate)") for r_key, label in
+              (("LUT", "LUTs"), ("DSP48E1", "DSP48E1"), ("RAMB36", "RAMB36 equivalents"))]
+    panels.append(("fps", f"frames/s at {res['width']}x{res['height']} (schedule)"))
+    for ax, (key, xlabel) in zip(axes, panels):
+        for k, r in enumerate(rows):
+            x = r["fps"] if key == "fps" else r["resources"][key]
+            ax.scatter(x, r["mae"], color=f"C{k}", label=r["label"])
+        ax.set_xlabel(xlabel)
         ax.set_ylabel("global MAE (px/frame)")
-    ax = axes[3]
-    for r in rows:
-        ax.scatter(r["fps"], r["mae"])
-        ax.annotate(r["label"], (r["fps"], r["mae"]), fontsize=8)
-    ax.set_xlabel(f"frames/s at {res['width']}x{res['height']} (schedule)")
-    ax.set_ylabel("global MAE (px/frame)")
+        ax.grid(alpha=0.3)
+        ax.margins(x=0.15, y=0.15)
+    # Points of equal accuracy overlap in labels: one legend instead.
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center",
+               ncol=len(rows), fontsize=8, frameon=False)
     fig.suptitle("tauflow core sweep: accuracy (Table 1 protocol, fixed model) vs "
                  "resources and frame rate")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     fig.savefig(out / "sweep_accuracy.png", dpi=110)
     plt.close(fig)
 
