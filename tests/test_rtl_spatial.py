@@ -1,3 +1,5 @@
+# amaranth: UnusedElaboratable=no
+# (Amaranth reads that option on line 1 only: a constructor-error test leaves a component unelaborated.)
 """Spatial energy stage, both forms (rtl/spatial_energy.py, register windows; and
 rtl/folded.py, memory windows walked one element a cycle) against
 tauflow.model.fixed.spatial_energy, bit for bit, borders included.
@@ -278,6 +280,7 @@ def test_folded_cocotb_real(config, width, height, cycles):
     run_cocotb(config, width, height, cycles, "random", re, im, seed=6, cls=FoldedSpatialEnergy)
 
 
+@_SLOW
 def test_folded_cocotb_throughput():
     """Three frames of the full configuration, 48 x 30, no stalls: a frame every
     ``cycles * W * H`` cycles plus a little (the frame edge costs nothing: the next
