@@ -134,17 +134,6 @@ class FoldedFilter(wiring.Component):
         """Cycles per output."""
         return self._period
 
-    @property
-    def multipliers(self) -> int:
-        """Products (Gauss: one per signal; Gabor: per signal and fS, plus the squarers)."""
-        if self._kind == "gauss":
-            return self._nsig
-        return self._nsig * len(self._cfg.fs) + combine_plan(self._cfg, self._period)[0]
-
-    def memory_bits(self) -> int:
-        depth = self._cfg.ns * (self._w if self._axis == "y" else 1)
-        return depth * self._nsig * self._code.width
-
     def _coefs(self):
         """Per bank (Gauss: one; Gabor: one per fS) ``(centre/sum taps, difference taps)``
         indexed by ``k = 0 .. r``."""
