@@ -18,7 +18,6 @@ import math
 
 from amaranth.hdl import EnableInserter, Module, Mux, Shape, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
-from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
@@ -28,7 +27,7 @@ from tauflow.model.fixedpoint import bits_for
 
 from .arith import delay, interval, round_shift, saturate
 from .layouts import element_layout, energies_shape, energy_layout, shape_of, temporal_layout
-from .spatial_energy import SpatialEnergy, fork, join
+from .spatial_energy import SpatialEnergy, _signals, fork, gap_fifo, join
 
 __all__ = ["FoldedFilter", "FoldedSpatialEnergy", "combine_groups", "combine_plan",
            "combine_period", "spatial_stage"]
@@ -115,7 +114,7 @@ class FoldedFilter(wiring.Component):
         self._cfg, self._axis, self._kind = cfg, axis, kind
         self._code = Shape.cast(code)
         self._w, self._h = width, height
-        self._nsig = 2 * len(cfg.ft_pos) - 1
+        self._nsig = _signals(cfg)[1]
         period = max(period, cfg.ns)
         if kind == "gabor":
             period = combine_period(cfg, period)
@@ -479,13 +478,13 @@ class FoldedSpatialEnergy(wiring.Component):
 
     @staticmethod
     def multipliers_of(*, cfg: Config, cycles: int = 0) -> int:
-        nsig = 2 * len(cfg.ft_pos) - 1
+        nsig = _signals(cfg)[1]
         period = FoldedSpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=cycles)
         return 2 * (nsig + nsig * len(cfg.fs) + combine_plan(cfg, period)[0])
 
     @staticmethod
     def memory_bits(*, cfg: Config, width: int) -> int:
-        nsig = 2 * len(cfg.ft_pos) - 1
+        nsig = _signals(cfg)[1]
         per = nsig * (cfg.fx.temporal.width + cfg.fx.spatial_mid.width)
         return cfg.ns * (width + 1) * per
 
@@ -502,7 +501,7 @@ class FoldedSpatialEnergy(wiring.Component):
         cfg, fx = self._cfg, self._cfg.fx
         w, h, cyc = self._width, self._height, self._cycles
         F = len(cfg.ft_pos)
-        nsig = 2 * F - 1
+        nsig = _signals(cfg)[1]
         t_code, m_code = shape_of(fx.temporal), shape_of(fx.spatial_mid)
 
         def filt(axis, kind, code):
@@ -510,8 +509,7 @@ class FoldedSpatialEnergy(wiring.Component):
                                 height=h, period=cyc)
 
         def gap(code):
-            lay = element_layout(data.ArrayLayout(code, nsig))
-            return SyncFIFOBuffered(width=Shape.cast(lay).width, depth=cfg.ns // 2 + 2)
+            return gap_fifo(cfg, element_layout(data.ArrayLayout(code, nsig)))
 
         m.submodules.h_gauss = h_gauss = filt("y", "gauss", t_code)
         m.submodules.h_gap = h_gap = gap(m_code)

@@ -35,6 +35,12 @@ def _signals(cfg: Config) -> tuple[int, ...]:
     return len(cfg.ft_pos), 2 * len(cfg.ft_pos) - 1
 
 
+def gap_fifo(cfg: Config, layout) -> SyncFIFOBuffered:
+    """The FIFO of ``ns // 2 + 2`` beats of ``layout`` that lets one channel go on while
+    the other spends the ``r`` padding steps of a line."""
+    return SyncFIFOBuffered(width=Shape.cast(layout).width, depth=cfg.ns // 2 + 2)
+
+
 def gauss_outputs(cfg: Config):
     """:class:`~.fir.SymmetricFir` outputs of the spatial Gauss: one per real temporal
     signal (channel ``j`` of ``re[0..F-1], im[1..F-1]``)."""
@@ -536,7 +542,7 @@ class SpatialEnergy(wiring.Component):
                                 fmt=fx.spatial_mid, mults=self._mg)
 
         def gap(layout):
-            return SyncFIFOBuffered(width=Shape.cast(layout).width, depth=n // 2 + 2)
+            return gap_fifo(cfg, layout)
 
         def fifo_link(fifo, src, dst):
             m.d.comb += [fifo.w_data.eq(src.payload.as_value()), fifo.w_en.eq(src.valid),
