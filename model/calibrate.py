@@ -16,68 +16,37 @@ the training photographs (:func:`~tauflow.model.data.validation_images`): never 
 evaluation images.  The hardware cost is nil: the table's divergence thresholds move.
 ``a = 1, c = 1`` is the paper's table.
 
-The fit is stored in the forest file's ``meta["ttc_calibration"]`` (it belongs to the
-forest it corrects); ``Config.ttc_calibrated`` turns its use on or off.  The OpenCV
-baselines of the evaluation get the same treatment (their own fit on the same
-sequences), so the comparison stays fair.
+The map itself, :class:`~tauflow.model.ttc.Calibration`, lives with the TTC code it
+parameterises; this module is its fit.  The fit is stored in the forest file's
+``meta["ttc_calibration"]`` (it belongs to the forest it corrects);
+``Config.ttc_calibrated`` turns its use on or off.  The OpenCV baselines of the
+evaluation (:mod:`tauflow.model.baselines`) get the same treatment (their own fit on the
+same sequences), so the comparison stays fair.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
+from . import ttc
+from .baselines import opencv_flow_div
 from .config import Config
+from .evaluate import TTC0
+from .sequences import ttc_looming
+from .ttc import IDENTITY, Calibration
 
-__all__ = ["Calibration", "IDENTITY", "collect", "fit", "calibrate"]
-
-D0 = 0.02
-
-
-@dataclass(frozen=True)
-class Calibration:
-    """``true divergence = a * d0 * (d / d0) ** c`` for ``d > 0``; identity otherwise."""
-
-    a: float = 1.0
-    c: float = 1.0
-    d0: float = D0
-
-    def true_div(self, d):
-        d = np.asarray(d, dtype=np.float64)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            g = self.a * self.d0 * np.power(np.maximum(d, 1e-300) / self.d0, self.c)
-        return np.where(d > 0, g, d)
-
-    def measured_div(self, t):
-        """Inverse of :meth:`true_div` for positive true divergences."""
-        t = np.asarray(t, dtype=np.float64)
-        return self.d0 * np.power(t / (self.a * self.d0), 1.0 / self.c)
-
-    def as_dict(self) -> dict:
-        return {"a": self.a, "c": self.c, "d0": self.d0}
-
-    @classmethod
-    def from_dict(cls, d: dict | None) -> "Calibration | None":
-        return None if d is None else cls(float(d["a"]), float(d["c"]), float(d.get("d0", D0)))
-
-
-IDENTITY = Calibration()
+__all__ = ["collect", "fit", "calibrate"]
 
 
 def _frame_ttc(samples: np.ndarray, cal: Calibration, cfg: Config) -> float:
     """The Figure 4 estimator on a frame's valid smoothed divergences."""
-    from . import ttc
-
     t = ttc.ttc_seconds(samples, np.ones(samples.shape, bool), cfg, cal)
     return ttc.global_ttc(t, cfg)
 
 
 def _collect_one(model, cfg: Config, name: str, img, every: int, per_frame: int, seed: int):
-    from .evaluate import TTC0, opencv_flow_div
-    from .sequences import ttc_looming
-
     seq = ttc_looming(img, shape=cfg.image_size, ttc0=TTC0, fps=cfg.fps)
     rng = np.random.default_rng(seed)
     out = {"model": [], "farneback": [], "dis": []}

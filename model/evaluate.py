@@ -23,12 +23,13 @@ import math
 import numpy as np
 
 from . import ttc as ttc_mod
+from .baselines import opencv_flow_ttc
 from .config import Config
 from .data import EVAL_IMAGES, TTC_IMAGES, eval_image, eval_source, nasa_frames
 from .sequences import looming, rotation, translation, ttc_looming
 
 __all__ = ["PATTERNS", "PAPER", "pattern_levels", "evaluate_flow", "evaluate_ttc",
-           "evaluate_real", "opencv_flow_ttc"]
+           "evaluate_real"]
 
 #: Table 1 and Section 3.2 of the paper.
 PAPER = {
@@ -146,37 +147,6 @@ def evaluate_flow(models: dict, cfg: Config, images=EVAL_IMAGES, patterns=PATTER
 
 
 # --- TTC -----------------------------------------------------------------------------
-def opencv_flow_div(frames: np.ndarray, cfg: Config, method: str, masks: dict) -> dict:
-    """Per frame ``(div_s, valid)`` from OpenCV two-frame flow (Farneback or DIS).
-
-    The divergence and smoothing stages are the model's; flow validity is the model's
-    own flow validity at the same output frame (``masks``: frame -> bool map), so both
-    methods average over the same pixels.
-    """
-    import cv2
-
-    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM) if method == "dis" else None
-    out = {}
-    for k, mask in masks.items():
-        a, b = frames[k - 1], frames[k]
-        if method == "farneback":
-            f = cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 4, 21, 5, 7, 1.5, 0)
-        else:
-            f = dis.calc(a, b, None)
-        div, ok = ttc_mod.divergence(f[..., 0].astype(np.float64), f[..., 1].astype(np.float64),
-                                     mask, mask)
-        out[k] = ttc_mod.smooth(div, ok, cfg)
-    return out
-
-
-def opencv_flow_ttc(frames: np.ndarray, cfg: Config, method: str, masks: dict, cal=None):
-    """Per-frame global TTC from OpenCV flow (:func:`opencv_flow_div`).  Two-frame flow
-    describes the instant half a frame before the newest frame: latency 0.5 frame."""
-    c = cfg.replace(latency_frames=0.5)
-    return {k: ttc_mod.global_ttc(ttc_mod.ttc_seconds(d, v, c, cal), c)
-            for k, (d, v) in opencv_flow_div(frames, cfg, method, masks).items()}
-
-
 def _rms(est: dict, gt: np.ndarray, cfg: Config):
     ks = [k for k, v in est.items() if cfg.ttc_min - 1e-9 <= gt[k] <= cfg.ttc_max + 1e-9]
     d = np.array([est[k] - gt[k] for k in ks if np.isfinite(est[k])])
@@ -221,17 +191,17 @@ def _ttc_one(model, cfg: Config, name: str, baselines: bool, frames_limit: int |
 def evaluate_ttc(model, cfg: Config, images=TTC_IMAGES, baselines: bool = True,
                  jobs: int = 1, frames_limit: int | None = None, progress: bool = True,
                  every: int = 1):
-    """Figure 4: per-sequence and pooled RMS of the global TTC, with OpenCV baselines.
+    """Figure 4: per-sequence and pooled RMS of the global TTC, with OpenCV baselines
+    (:mod:`tauflow.model.baselines`).
 
     ``every``: evaluate every n-th output frame only (width sweeps)."""
     from joblib import Parallel, delayed
     from tqdm import tqdm
 
-    from .calibrate import Calibration
-
     seqs = {}
     stored = (getattr(model.forest, "meta", None) or {}).get("ttc_calibration") or {}
-    bcal = {m: Calibration.from_dict(stored[m]) for m in ("farneback", "dis") if m in stored}
+    bcal = {m: ttc_mod.Calibration.from_dict(stored[m]) for m in ("farneback", "dis")
+            if m in stored}
     with Parallel(n_jobs=jobs, return_as="generator") as par:
         it = par(delayed(_ttc_one)(model, cfg, n, baselines, frames_limit, every, bcal)
                  for n in images)

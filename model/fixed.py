@@ -154,7 +154,7 @@ def recip_table(cfg: Config) -> tuple[int, np.ndarray]:
 def ttc_boundaries(cfg: Config, cal=None) -> np.ndarray:
     """Divergence codes (``div`` format) between successive TTC table entries, then the
     one above the last entry: ``len(ttc_table)`` values, decreasing.  ``cal``
-    (:class:`~tauflow.model.calibrate.Calibration`) moves them to the measured
+    (:class:`~tauflow.model.ttc.Calibration`) moves them to the measured
     divergences that stand for those true ones."""
     t = cfg.ttc_table
     mids = np.concatenate([(t[:-1] + t[1:]) / 2, [t[-1] + cfg.ttc_step / 2]])

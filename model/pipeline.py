@@ -33,12 +33,10 @@ def inside_mask(cfg: Config, shape, rows=None, cols=None) -> np.ndarray:
 
 def calibration_of(forest, cfg: Config):
     """The TTC calibration stored with ``forest`` when ``cfg`` asks for it, else None."""
-    from .calibrate import Calibration
-
     if forest is None or not cfg.ttc_calibrated:
         return None
     meta = getattr(forest, "meta", None) or {}
-    return Calibration.from_dict((meta.get("ttc_calibration") or {}).get("model"))
+    return ttc.Calibration.from_dict((meta.get("ttc_calibration") or {}).get("model"))
 
 
 def voting_weights(cfg: Config) -> np.ndarray:

@@ -1,13 +1,52 @@
-"""Divergence (Eq. 4), validity, NS x NS smoothing and TTC (Eq. 5): float reference."""
+"""Divergence (Eq. 4), validity, NS x NS smoothing and TTC (Eq. 5): float reference.
+
+Also the TTC table's :class:`Calibration` (the measured-to-true divergence map that
+Eq. (5) is applied through); its fit, ``tauflow calibrate``, is
+:mod:`tauflow.model.calibrate`.
+"""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 from .config import Config
 
-__all__ = ["divergence", "box_sum", "smooth", "ttc_seconds", "heat_value", "global_ttc",
-           "mean_div_ttc"]
+__all__ = ["Calibration", "IDENTITY", "divergence", "box_sum", "smooth", "ttc_seconds",
+           "heat_value", "global_ttc", "mean_div_ttc"]
+
+D0 = 0.02
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """``true divergence = a * d0 * (d / d0) ** c`` for ``d > 0``; identity otherwise."""
+
+    a: float = 1.0
+    c: float = 1.0
+    d0: float = D0
+
+    def true_div(self, d):
+        d = np.asarray(d, dtype=np.float64)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            g = self.a * self.d0 * np.power(np.maximum(d, 1e-300) / self.d0, self.c)
+        return np.where(d > 0, g, d)
+
+    def measured_div(self, t):
+        """Inverse of :meth:`true_div` for positive true divergences."""
+        t = np.asarray(t, dtype=np.float64)
+        return self.d0 * np.power(t / (self.a * self.d0), 1.0 / self.c)
+
+    def as_dict(self) -> dict:
+        return {"a": self.a, "c": self.c, "d0": self.d0}
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "Calibration | None":
+        return None if d is None else cls(float(d["a"]), float(d["c"]), float(d.get("d0", D0)))
+
+
+IDENTITY = Calibration()
 
 
 def divergence(vx, vy, valid_x, valid_y):
@@ -52,8 +91,8 @@ def ttc_seconds(div_s: np.ndarray, valid: np.ndarray, cfg: Config, cal=None) -> 
 
     NaN where invalid, +inf where the divergence is not positive (nothing approaches);
     not below 0 (a collision the latency term places in the past is imminent).  ``cal``
-    (:class:`~tauflow.model.calibrate.Calibration`) first maps the measured divergence to
-    the true one it stands for.
+    (:class:`Calibration`) first maps the measured divergence to the true one it stands
+    for.
     """
     d = div_s if cal is None else cal.true_div(div_s)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -299,7 +299,7 @@ def test_op_counts_show_the_savings():
 
 # --- TTC calibration ---------------------------------------------------------------------
 def test_calibration_inverse_and_identity():
-    from tauflow.model.calibrate import IDENTITY, Calibration
+    from tauflow.model.ttc import IDENTITY, Calibration
     cal = Calibration(1.08, 0.9)
     d = np.geomspace(1e-3, 0.5, 50)
     assert np.allclose(cal.measured_div(cal.true_div(d)), d)
@@ -309,7 +309,8 @@ def test_calibration_inverse_and_identity():
 
 def test_calibration_fit_recovers_a_known_bias():
     """Frames whose divergences read low by a known power law: the fit undoes it."""
-    from tauflow.model.calibrate import Calibration, fit
+    from tauflow.model.calibrate import fit
+    from tauflow.model.ttc import Calibration
     cfg = DEFAULT
     true = Calibration(1.12, 0.93)
     rng = np.random.default_rng(8)
@@ -325,7 +326,7 @@ def test_calibration_fit_recovers_a_known_bias():
 
 def test_calibrated_lut_matches_the_calibrated_float_ttc():
     from tauflow.model import ttc
-    from tauflow.model.calibrate import Calibration
+    from tauflow.model.ttc import Calibration
     cfg = DEFAULT
     cal = Calibration(1.1, 0.92)
     scale = 2.0**cfg.fx.div.frac
