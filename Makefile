@@ -21,13 +21,13 @@ $(STAMP): pyproject.toml
 	@touch $@
 
 verilog: $(STAMP)
-	$(PY) -m tauflow.rtl.emit --out build/verilog
+	$(PY) -m tauflow.tools.emit --out build/verilog
 
 report: $(STAMP)
-	$(PY) -m tauflow.rtl.report --out build/report
+	$(PY) -m tauflow.tools.report --out build/report
 
 report-sweep: $(STAMP)
-	$(PY) -m tauflow.rtl.report sweep --out build/report
+	$(PY) -m tauflow.tools.report sweep --out build/report
 
 notebook: $(STAMP)
 	$(PY) notebooks/run.py
@@ -64,7 +64,7 @@ calibrate: $(STAMP)
 	$(VENV)/bin/tauflow calibrate
 
 stages: $(STAMP)
-	$(PY) -m tauflow.rtl.stages
+	$(PY) -m tauflow.tools.stages
 
 sweep: $(STAMP)
 	$(VENV)/bin/tauflow fixed sweep --out build/fixed

@@ -115,6 +115,26 @@ class Core(wiring.Component):
         The frame history in external memory (:class:`~.ddr_history.DdrHistory`).
     """
 
+    @classmethod
+    def from_forest(cls, forest, *, width: int, height: int,
+                    build: Build = BUILDS["default"], cfg: Config | None = None) -> "Core":
+        """The core for a forest: a :class:`~tauflow.model.forest.Forest`, or the path of
+        a forest file (``Forest.save``'s ``.npz``), quantised and calibrated exactly as
+        the fixed-point model does it.  ``cfg`` defaults to the forest's configuration.
+        The model is kept as ``core.model``: the specification the core is tested
+        against.  ``make verilog``, ``make report``, ``make formal`` and the tests all
+        build their cores here."""
+        from tauflow.model.fixed import FixedModel
+        from tauflow.model.forest import Forest
+        if not isinstance(forest, Forest):
+            forest = Forest.load(forest)
+        cfg = forest.config if cfg is None else cfg
+        model = FixedModel(cfg, forest)
+        core = cls(cfg=cfg, qforest=model.qforest, cal=model.cal, width=width,
+                   height=height, build=build)
+        core.model = model
+        return core
+
     def __init__(self, *, cfg: Config, qforest: QuantForest, cal=None, width: int,
                  height: int, build: Build = BUILDS["default"]):
         self._cfg, self._build = cfg, build

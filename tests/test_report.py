@@ -1,5 +1,5 @@
 # amaranth: UnusedElaboratable=no
-"""``make report`` (rtl/report.py): Yosys output parsing, resource and percentage
+"""``make report`` (tools/: report, synthesis, netlist, throughput, render): Yosys output parsing, resource and percentage
 arithmetic, the cutting of the core into separately synthesised parts, the forest
 truncation of the sweep, and the report files on the small configuration.
 
@@ -21,9 +21,9 @@ from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from tauflow.model import fixed
-from tauflow.rtl import report as R
+from tauflow.tools import accuracy, netlist, render, report, synthesis, throughput
 
-from test_rtl_pipeline import QUICK, small_forest
+from helpers import QUICK, small_forest
 
 STAT_TEXT = """
 3. Printing statistics.
@@ -118,22 +118,22 @@ class Tiny(wiring.Component):
 @pytest.mark.parametrize("text", [STAT_TEXT, STAT_TEXT_OLD, STAT_JSON],
                          ids=["text", "old-text", "json"])
 def test_parse_stat(text):
-    assert R.parse_stat(text) == TINY_CELLS
+    assert synthesis.parse_stat(text) == TINY_CELLS
 
 
 def test_parse_stat_last_module_counts():
     two = STAT_TEXT.replace("=== tiny ===", "=== other ===") + STAT_TEXT
-    assert R.parse_stat(two) == TINY_CELLS
+    assert synthesis.parse_stat(two) == TINY_CELLS
 
 
 def test_parse_ltp():
-    assert R.parse_ltp(LTP_TEXT) == 1
-    assert R.parse_ltp("4. Executing LTP pass (find longest path).\n") is None
-    assert R.parse_ltp(LTP_TEXT + LTP_TEXT.replace("length=1", "length=7")) == 7
+    assert synthesis.parse_ltp(LTP_TEXT) == 1
+    assert synthesis.parse_ltp("4. Executing LTP pass (find longest path).\n") is None
+    assert synthesis.parse_ltp(LTP_TEXT + LTP_TEXT.replace("length=1", "length=7")) == 7
 
 
 def test_resources_of_tiny():
-    r = R.resources(TINY_CELLS)
+    r = synthesis.resources(TINY_CELLS)
     assert r["LUT_logic"] == 16 and r["LUT_memory"] == 12 and r["LUT"] == 28
     assert r["LUTRAM_cells"] == 3 and r["FF"] == 16 and r["DSP48E1"] == 1
     assert r["RAMB36"] == 0.5 and r["unknown"] == {}
@@ -143,45 +143,46 @@ def test_resources_and_percentages():
     cells = {"LUT6": 1000, "LUT1": 93, "INV": 7, "RAM32M": 10, "RAM64X1D": 5,
              "SRLC32E": 3, "FDRE": 400, "FDSE": 37, "DSP48E1": 90, "RAMB36E1": 100,
              "RAMB18E1": 9, "MUXF7": 4, "XORCY": 2}
-    r = R.resources(cells)
+    r = synthesis.resources(cells)
     assert r["LUT_logic"] == 1100
     assert r["LUT_memory"] == 10 * 4 + 5 * 2 + 3
     assert r["LUT"] == 1153 and r["FF"] == 437
     assert r["RAMB36"] == 104.5 and r["unknown"] == {"XORCY": 2}
-    z = R.utilisation(r, "XC7Z045")
+    z = synthesis.utilisation(r, "XC7Z045")
     assert z["LUT"] == pytest.approx(100 * 1153 / 218_600)
     assert z["FF"] == pytest.approx(100 * 437 / 437_200)
     assert z["DSP48E1"] == pytest.approx(10.0)
     assert z["RAMB36"] == pytest.approx(100 * 104.5 / 545)
-    k = R.utilisation(r, "XC7K325T")
+    k = synthesis.utilisation(r, "XC7K325T")
     assert k["DSP48E1"] == pytest.approx(100 * 90 / 840)
     assert k["RAMB36"] == pytest.approx(100 * 104.5 / 445)
-    s = R.add_resources([r, r])
+    s = synthesis.add_resources([r, r])
     assert s["LUT"] == 2306 and s["RAMB36"] == 209 and s["unknown"] == {"XORCY": 4}
 
 
 def test_synthesize_tiny(tmp_path):
     from amaranth.back import rtlil
     text = rtlil.convert(Tiny(), name="tiny", emit_src=False)
-    res = R.synthesize(text, top="tiny", name="tiny", cache=tmp_path)
+    res = synthesis.synthesize(text, top="tiny", name="tiny", cache=tmp_path)
     assert res["cells"] == TINY_CELLS and not res["cached"]
     assert res["resources"]["RAMB18E1"] == 1 and res["lut_depth"] >= 1
-    again = R.synthesize(text, top="tiny", name="tiny", cache=tmp_path)
+    again = synthesis.synthesize(text, top="tiny", name="tiny", cache=tmp_path)
     assert again["cached"] and again["cells"] == res["cells"]
 
 
 def small_netlist(build=QUICK):
     cfg, forest = small_forest()
     from amaranth.back import rtlil
-    core, _ = R.make_core(cfg, forest, build, 40, 32)
-    return rtlil.convert(core, name=R.TOP, emit_src=False)
+    from tauflow.rtl.core import Core
+    core = Core.from_forest(forest, cfg=cfg, width=40, height=32, build=build)
+    return rtlil.convert(core, name=netlist.TOP, emit_src=False)
 
 
 @pytest.mark.parametrize("store", ["onchip", "ddr"])
 def test_stage_sources_cover_the_core(store):
     text = small_netlist(QUICK.replace(frame_store=store))
-    mods = R.split_modules(text)
-    parts = R.stage_sources(text)
+    mods = netlist.split_modules(text)
+    parts = netlist.stage_sources(text)
     assert {"tauflow_core.pipeline.spatial", "tauflow_core.pipeline.forest",
             "tauflow_core.regs", "glue"} <= set(parts)
     assert ("tauflow_core.pipeline.history" in parts) == (store == "ddr")
@@ -189,12 +190,12 @@ def test_stage_sources_cover_the_core(store):
     for name in mods:
         holders = [p for p, t in parts.items() if f"module \\{name}\n" in t
                    or f"module {name}\n" in t]
-        stubbed = [p for p in holders if p == "glue" and name not in (R.TOP, f"{R.TOP}.pipeline")]
+        stubbed = [p for p in holders if p == "glue" and name not in (netlist.TOP, f"{netlist.TOP}.pipeline")]
         assert len(holders) - len(stubbed) == 1, name
     glue = parts["glue"]
     assert glue.count("attribute \\blackbox 1") == len(parts) - 1
     # the stubs keep every port of the part
-    spatial = R.split_modules(glue)["tauflow_core.pipeline.spatial"]
+    spatial = netlist.split_modules(glue)["tauflow_core.pipeline.spatial"]
     full = mods["tauflow_core.pipeline.spatial"]
     ports = [ln for ln in full.splitlines() if " input " in ln or " output " in ln]
     assert ports and all(p in spatial for p in ports if p.lstrip().startswith("wire"))
@@ -202,7 +203,7 @@ def test_stage_sources_cover_the_core(store):
 
 def test_truncated_forest():
     cfg, forest = small_forest()
-    f2 = R.truncated_forest(forest, 2)
+    f2 = accuracy.truncated_forest(forest, 2)
     assert f2.n_trees == 2 and f2.config.n_trees == 2
     assert fixed.average_terms(f2.config) != fixed.average_terms(cfg)
     from tauflow.model.fixed import FixedModel
@@ -212,18 +213,18 @@ def test_truncated_forest():
     leaves2, _ = q2.traverse(x)
     assert np.array_equal(leaves[:2], leaves2)
     with pytest.raises(ValueError):
-        R.truncated_forest(forest, forest.n_trees + 1)
+        accuracy.truncated_forest(forest, forest.n_trees + 1)
 
 
 def test_frame_rates_arithmetic():
     from tauflow.model.config import DEFAULT
     from tauflow.rtl.pipeline import BUILDS
     b = BUILDS["default"].replace(frame_store="onchip")
-    st = R.stage_cycles(DEFAULT, b, 320, 240)
+    st = throughput.stage_cycles(DEFAULT, b, 320, 240)
     c = max(st.values())
     cpf = round(c * 320 * (240 + 22.0))
     sim = {"width": 320, "height": 240, "cycles_per_frame": [cpf, cpf]}
-    fr = R.frame_rates(DEFAULT, b, sim, fast=BUILDS["fast"])
+    fr = throughput.frame_rates(DEFAULT, b, sim, fast=BUILDS["fast"])
     assert fr["fill_rows"] == pytest.approx(22.0, abs=1e-3)
     r320, r640, r720 = fr["rows"]
     assert r320["fps"] == pytest.approx(b.clock_mhz * 1e6 / cpf)
@@ -231,14 +232,14 @@ def test_frame_rates_arithmetic():
     assert r720["core_frame"] == "320x180"
     assert r720["cycles_per_frame"] == round(max(c * 320 * (180 + 22.0), 1280 * 720))
     f = r640["fast"]
-    assert f["cycles_per_frame"] == round(R.frame_cycles(DEFAULT, BUILDS["fast"], 640, 480, 22.0))
+    assert f["cycles_per_frame"] == round(throughput.frame_cycles(DEFAULT, BUILDS["fast"], 640, 480, 22.0))
 
 
 def test_report_files_small(tmp_path):
     """The whole report on the small configuration's 40 x 32 core: one flattened
     synthesis, a short simulation; the files and their structure."""
     cfg, forest = small_forest()
-    rep = R.report(out=tmp_path, width=40, height=32, route="full", stores=("onchip",),
+    rep = report.report(out=tmp_path, width=40, height=32, route="full", stores=("onchip",),
                    sim=True, sim_frames_n=3, cfg=cfg, forest=forest, build=QUICK,
                    log=lambda *a: None)
     md = (tmp_path / "report.md").read_text()
@@ -250,7 +251,7 @@ def test_report_files_small(tmp_path):
     assert row["resources"]["FF"] > 0 and row["lut_depth"] > 0
     sim = js["simulation"]
     assert len(sim["cycles_per_frame"]) == 2 and sim["latency_cycles"] > 0
-    assert sim["cycles_per_pixel"] >= max(R.stage_cycles(cfg, QUICK, 40, 32).values())
+    assert sim["cycles_per_pixel"] >= max(throughput.stage_cycles(cfg, QUICK, 40, 32).values())
     assert [r["camera"] for r in js["frame_rates"]["rows"]] == ["320x240", "640x480", "1280x720"]
     mem = js["memory"]
     assert mem["forest_used_bytes"] <= mem["forest_allocated_bytes"]
@@ -266,7 +267,7 @@ def test_report_files_small(tmp_path):
 def test_sweep_outputs(tmp_path):
     res = {"generated": "now", "width": 320, "height": 240, "frame_store": "ddr",
            "fill_rows": 22.3, "images": "all 12", "rows": []}
-    base = R.resources({"LUT6": 100, "FDRE": 50, "DSP48E1": 4, "RAMB36E1": 2})
+    base = synthesis.resources({"LUT6": 100, "FDRE": 50, "DSP48E1": 4, "RAMB36E1": 2})
     from dataclasses import asdict
 
     from tauflow.rtl.pipeline import BUILDS
@@ -274,7 +275,7 @@ def test_sweep_outputs(tmp_path):
         res["rows"].append({"label": label, "trees": k, "build": asdict(BUILDS["default"]),
                             "resources": base, "lut_depth": 5, "cycles_per_pixel": 63.0,
                             "fps": fps, "mae": mae})
-    md = R._sweep_markdown(res)
+    md = render.sweep_markdown(res)
     assert md.count("\n| a |") == 1 and "0.3100" in md
-    R._sweep_plots(res, tmp_path)
+    render.sweep_plots(res, tmp_path)
     assert (tmp_path / "sweep_accuracy.png").stat().st_size > 1000

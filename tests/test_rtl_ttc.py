@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tauflow.model import fixed
-from tauflow.model.calibrate import Calibration
+from tauflow.model.ttc import Calibration
 from tauflow.model.config import DEFAULT, small_config
 from tauflow.rtl.layouts import div_s_layout, ttc_layout
 from tauflow.rtl.ttc_lut import TtcLut
@@ -55,7 +55,7 @@ def test_ttc_lut(cfg, cal, stall):
 
 def real_div_s(h: int, w: int):
     """``(div_s, valid)`` of the model's chain on a looming Middlebury sequence."""
-    from test_rtl_divergence import div_set
+    from helpers import div_set
     div2, ok = div_set(h, w)
     res = [fixed.smooth(div2[f], ok[f], DEFAULT) for f in range(2)]
     return np.stack([r[0] for r in res]), np.stack([r[1] for r in res])

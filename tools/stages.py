@@ -2,7 +2,7 @@
 # (This module builds stages only to read their schedules; they are never elaborated.)
 """Cycles per pixel, latency, multipliers and memory of each RTL stage: ``make stages``.
 
-``python -m tauflow.rtl.stages`` prints, for the default build
+``python -m tauflow.tools.stages`` prints, for the default build
 (sized for 320x240 at 30 fps at 150 MHz: at most 65 cycles per pixel) and for the fast
 build (640x480 at 60 fps at 200 MHz: at most 10.8), each stage's steady-state cycles per
 pixel (per-frame line-window fill and drain excluded; the stage docstrings give them),
@@ -17,19 +17,19 @@ import argparse
 
 from tauflow.model.config import DEFAULT, Config
 
-from .dog import DoG
-from .frame_history import FrameHistory
-from .pipeline import BUILDS
-from .smooth import Smooth
-from .folded import spatial_stage
-from .temporal_gabor import TemporalGabor
-from .ttc_lut import TtcLut
+from tauflow.rtl.dog import DoG
+from tauflow.rtl.frame_history import FrameHistory
+from tauflow.rtl.pipeline import BUILDS
+from tauflow.rtl.smooth import Smooth
+from tauflow.rtl.folded import spatial_stage
+from tauflow.rtl.temporal_gabor import TemporalGabor
+from tauflow.rtl.ttc_lut import TtcLut
 
 __all__ = ["table", "main"]
 
 def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
-    from .features import Features
-    from .forest import Forest, forest_worst_case
+    from tauflow.rtl.features import Features
+    from tauflow.rtl.forest import Forest, forest_worst_case
 
     b = BUILDS[build]
     fw, fl = b.walkers, b.lanes
@@ -67,7 +67,7 @@ def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tauflow.rtl.stages", description=__doc__)
+    p = argparse.ArgumentParser(prog="python -m tauflow.tools.stages", description=__doc__)
     p.parse_args(argv)
     for build, (width, height), budget in (("default", (320, 240), 65),
                                            ("fast", (640, 480), 10.8)):

@@ -1,6 +1,6 @@
 """``make verilog``: the core's Verilog, memory images and data sheet in ``build/verilog/``.
 
-``python -m tauflow.rtl.emit`` emits the core for the default configuration (the
+``python -m tauflow.tools.emit`` emits the core for the default configuration (the
 paper's parameters, the shipped forest and its TTC calibration) at 320 x 240:
 
 - ``tauflow_core.v``: the whole core, top module ``tauflow_core`` (memories initialised
@@ -22,17 +22,17 @@ from pathlib import Path
 
 from tauflow.model import fixed
 from tauflow.model.config import DEFAULT
-from tauflow.model.fixed import FixedModel
 from tauflow.model.forest import ForestError, load_default
 from tauflow.model.nodemem import memory_depth, node_word_bits, write_image
 
-from .axi_lite import register_map
-from .core import ID, VERSION, Core, out_layout, registers
-from .pipeline import BUILDS
+from tauflow.rtl.axi_lite import register_map
+from tauflow.rtl.core import ID, VERSION, Core, out_layout, registers
+from tauflow.rtl.pipeline import BUILDS
+
+from .netlist import TOP
 
 __all__ = ["emit", "main"]
 
-TOP = "tauflow_core"
 
 
 def _datasheet(cfg, build, width, height, model, regs) -> str:
@@ -45,7 +45,7 @@ def _datasheet(cfg, build, width, height, model, regs) -> str:
         f"# {TOP}: time-to-collision core (Shi et al., Sensors 2019)",
         "",
         f"ID 0x{ID:08x}, version {VERSION >> 16}.{VERSION & 0xFFFF}; generated "
-        f"{time.strftime('%Y-%m-%d')} by `make verilog` (`python -m tauflow.rtl.emit`).",
+        f"{time.strftime('%Y-%m-%d')} by `make verilog` (`python -m tauflow.tools.emit`).",
         "",
         "## Parameters",
         "",
@@ -97,10 +97,9 @@ def emit(out: Path, *, width: int = 320, height: int = 240, build_name: str = "d
     if downsample is not None:
         changes["downsample"] = downsample
     build = build.replace(**changes)
-    forest = load_default(cfg)
-    model = FixedModel(cfg, forest)
-    core = Core(cfg=cfg, qforest=model.qforest, cal=model.cal, width=width, height=height,
-                build=build)
+    core = Core.from_forest(load_default(cfg), cfg=cfg, width=width, height=height,
+                            build=build)
+    model = core.model
     from amaranth.back import verilog
     out.mkdir(parents=True, exist_ok=True)
     text = verilog.convert(core, name=TOP, emit_src=False)
@@ -120,7 +119,7 @@ def emit(out: Path, *, width: int = 320, height: int = 240, build_name: str = "d
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tauflow.rtl.emit", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m tauflow.tools.emit", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", default="build/verilog")
     p.add_argument("--size", default="320x240", help="core frame WxH (default 320x240)")

@@ -1,0 +1,278 @@
+"""``make report``: resources, throughput, logic depth and memory of the core; the sweep.
+
+``python -m tauflow.tools.report`` builds the core of the default configuration at
+320 x 240 (``BUILDS["default"]``, the shipped forest and its TTC calibration, as
+``make verilog`` does) with the frame store on chip and in DDR, and writes
+``build/report/report.md`` and ``report.json``:
+
+1. **Resources**: Yosys ``synth_xilinx -family xc7 -flatten -noiopad`` (the core is
+   not a top level with pins), cell counts as LUT (logic, and LUTs used as memory:
+   LUTRAM ``RAM32M`` / ``RAM64M`` / ``RAM64X1D`` / ... and shift registers ``SRL16E`` /
+   ``SRLC32E``, counted in the LUTs they occupy), FF, DSP48E1, RAMB36E1 / RAMB18E1
+   (RAMB36 equivalents = RAMB36 + RAMB18 / 2), each as a percentage of the XC7Z045
+   (ZC706) and the XC7K325T (KC705): one synthesis, two device columns.  Yosys reads
+   the core's RTLIL (:func:`core_netlist`: the netlist the Verilog is written from)
+   rather than the Verilog, whose per-word memory initialisers exhaust the WebAssembly
+   Yosys.  Route ``--synth stages`` (the default, :data:`DEFAULT_ROUTE`) synthesises
+   every stage of the pipeline on its own (each direct submodule of
+   ``tauflow_core.pipeline``, the register block; a stage larger than
+   :data:`MAX_PART` is cut into its submodules in turn), plus the glue (the top and
+   pipeline modules with the stages as black boxes), and sums them: no optimisation
+   across part boundaries.  ``--synth full`` synthesises the whole flattened core in
+   one run (``full.json`` records what each attempt measured).  Results are cached by
+   a hash of each part's netlist and the script (``<out>/synth/``), so a re-run only
+   synthesises what changed.
+2. **Throughput** from simulation of the whole core (the Verilator-only testbench
+   ``sim/tb_core.cpp``): cycles per frame (between result start-of-frames), cycles per
+   pixel and latency (first pixel in to first result out) on the Army looming
+   sequence, then frame rates at 320 x 240, 640 x 480 and 1280 x 720 at the build's
+   clock (see :func:`frame_rates` for how each is computed).
+3. **Logic depth**: the longest chain of LUTs between registers (Yosys ``ltp`` over
+   the LUT cells of the synthesised netlist), an Fmax indicator only: no placement,
+   no routing, carry chains and DSP / BRAM paths not included.
+4. **Memory**: node memory of the shipped forest (used words, allocated words) beside
+   the paper's 85 kB, the frame store's size and its external-memory bandwidth.
+
+``python -m tauflow.tools.report sweep`` builds several settings (tree engines,
+filter-bank parallelism, number of trees: the first ``k`` trees of the shipped forest)
+and writes ``sweep.md`` / ``sweep.json`` and PNG plots of accuracy (Table 1 protocol,
+fixed-point model) against resources and frame rate.  Everything here is an estimate
+of an FPGA implementation: there is no Vivado on this machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+from . import render
+from .accuracy import accuracy, truncated_forest
+from .memory import memory
+from .netlist import core_netlist
+from .synthesis import DEVICES, SCRIPT, synthesize_core, yosys_version
+from .throughput import frame_cycles, frame_rates, simulate, stage_cycles
+
+__all__ = ['DEFAULT_ROUTE', 'SWEEP', 'report', 'sweep', 'main']
+
+
+#: Which synthesis route ``make report`` takes: the parts one by one, summed, because the
+#: whole default core in one run overruns the WebAssembly Yosys (``full.json`` and the
+#: README record the attempts).
+DEFAULT_ROUTE = "stages"
+
+
+def report(*, out: Path, width: int = 320, height: int = 240,
+           route: str = DEFAULT_ROUTE, stores=("ddr", "onchip"), sim: bool = True,
+           sim_frames_n: int = 3, sim_store: str = "ddr", sim_size=None,
+           timeout: float | None = None, cfg=None, forest=None, build=None, fast=None,
+           log=print) -> dict:
+    """Build, synthesise and simulate the core; write ``report.md`` and ``report.json``
+    into ``out`` and return the report.  Default: the default configuration, the shipped
+    forest, ``BUILDS["default"]`` (and ``BUILDS["fast"]`` for its rates).  The
+    simulation runs the ``sim_store`` variant (the default build's DDR store: the
+    Verilator testbench answers ``m_axi`` from its memory model)."""
+    from tauflow.model.config import DEFAULT
+    from tauflow.model.fixed import FixedModel
+    from tauflow.model.forest import load_default
+
+    from tauflow.rtl.pipeline import BUILDS
+    cfg = DEFAULT if cfg is None else cfg
+    forest = load_default(cfg) if forest is None else forest
+    base = BUILDS["default"] if build is None else build
+    fast = BUILDS["fast"] if fast is None and build is None else fast
+    out.mkdir(parents=True, exist_ok=True)
+    rows, secs = [], []
+    for store in stores:
+        b = base.replace(frame_store=store)
+        t0 = time.monotonic()
+        text = core_netlist(cfg, forest, b, width, height, cache=out / "netlist")
+        log(f"  RTLIL {store}: {len(text):,} bytes ({time.monotonic() - t0:.0f} s)")
+        t0 = time.monotonic()
+        try:
+            syn = synthesize_core(text, name=f"{b.name}-{cfg.name}-{store}-{width}x{height}",
+                                  cache=out / "synth", route=route, timeout=timeout, log=log)
+        except RuntimeError as e:
+            if route == "full":
+                _write_full(out, f"did not complete on the {store} build after "
+                                 f"{time.monotonic() - t0:.0f} s ({e})".split("\n")[0])
+            raise
+        if route == "full":
+            _write_full(out, f"{syn['seconds']:.0f} s for the whole flattened core "
+                             f"({store} build, {cfg.name} configuration, {width}x{height})")
+        secs.append(syn["seconds"])
+        rows.append({"build": b.name, "frame_store": store, "resources": syn["resources"],
+                     "lut_depth": syn["lut_depth"], "deepest": syn["deepest"],
+                     "route": syn["route"], "synth_seconds": syn["seconds"],
+                     "parts": {k: {"resources": v["resources"], "lut_depth": v["lut_depth"],
+                                   "seconds": v["seconds"], "hash": v["hash"]}
+                               for k, v in syn["parts"].items()} if route == "stages" else {}})
+    route_text = ("whole core flattened in one Yosys run" if route == "full" else
+                  "per stage: each pipeline stage (and the register block, and the glue "
+                  "logic of the top and pipeline modules) synthesised on its own and the "
+                  "counts summed; no optimisation across stage boundaries")
+    time_text = (f"{' + '.join(f'{s:.0f} s' for s in secs)} of Yosys for the rows above "
+                 "(per row the sum over its parts; parts shared by both rows are "
+                 "synthesised once, then read from the cache)")
+    full = _full_record(out)
+    if full and route != "full":
+        time_text += f". Whole-core synthesis: {full}"
+    sim_res, rates = None, None
+    sb = base.replace(frame_store=sim_store)
+    st = stage_cycles(cfg, sb, width, height)
+    if sim:
+        sw, sh = sim_size or (width, height)
+        sim_res = simulate(cfg, forest, sb, sw, sh, frames=sim_frames_n, log=log)
+        sim_res["frame_store"] = sim_store
+        rates = frame_rates(cfg, sb, sim_res, fast=fast)
+    model_fps = rates["rows"][0]["fps"] if rates else cfg.fps
+    model = FixedModel(cfg, forest)
+    mem = memory(cfg, model, width, height, cfg.fps, out)
+    rd, wr = mem["ddr_bytes_per_pixel"]["read"], mem["ddr_bytes_per_pixel"]["write"]
+    rep = {
+        "generated": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "config": cfg.name, "width": width, "height": height, "build": base.name,
+        "clock_mhz": base.clock_mhz, "yosys": yosys_version(), "script": SCRIPT,
+        "devices": DEVICES, "synthesis": {"route": route, "route_text": route_text,
+                                          "time_text": time_text, "seconds": secs,
+                                          "full_core": full},
+        "resources": rows, "depth_text": render.DEPTH_TEXT, "simulation": sim_res,
+        "stage_cycles": st, "frame_rates": rates, "rate_text": render.RATE_TEXT,
+        "memory": mem,
+        "memory_measured": {"fps": model_fps,
+                            "bandwidth": (rd + wr) * width * height * model_fps},
+    }
+    (out / "report.json").write_text(json.dumps(rep, indent=1, default=str) + "\n")
+    (out / "report.md").write_text(render.markdown(rep))
+    return rep
+
+
+def _write_full(out: Path, text: str) -> None:
+    p = Path(out) / "full.json"
+    rec = json.loads(p.read_text()) if p.exists() else {}
+    rec.setdefault("history", []).append(text)
+    rec["text"] = text
+    p.write_text(json.dumps(rec, indent=1) + "\n")
+
+
+def _full_record(out: Path) -> str:
+    """What ``--synth full`` recorded about the whole-core synthesis (``full.json``)."""
+    p = Path(out) / "full.json"
+    if not p.exists():
+        return ""
+    return json.loads(p.read_text()).get("text", "")
+
+
+#: The sweep's settings: (label, build changes, trees).  Parallelism changes leave the
+#: results bit-identical (the accuracy is the default's); trees are the first k of the
+#: shipped forest (a real accuracy change, no retraining).
+SWEEP = [
+    ("default", {}, 20),
+    ("10 trees", {}, 10),
+    ("5 trees", {}, 5),
+    ("2 walkers, 4 temporal mults", {"walkers": 2, "temporal_mults": 4}, 20),
+    ("2x banks", {"temporal_mults": 4, "spatial_cycles": 41, "feature_cycles": 30,
+                  "walkers": 2}, 20),
+]
+
+
+def sweep(*, out: Path, width: int = 320, height: int = 240, store: str = "ddr",
+          points=SWEEP, images=None, timeout: float | None = None, log=print,
+          forest=None, fill_rows: float | None = None, reference: Path | None = None) -> dict:
+    """Resources (per-stage synthesis), frame rate (schedule with the spatial stage's
+    fill; :func:`frame_cycles`) and Table 1 accuracy (fixed model) of each point; writes
+    ``sweep.md``, ``sweep.json`` and ``sweep_*.png`` into ``out``.  ``reference``: a
+    ``make eval`` ``flow.json`` quoted beside a sweep on fewer images."""
+    from tauflow.model.config import DEFAULT
+    from tauflow.model.forest import load_default
+
+    from tauflow.rtl.pipeline import BUILDS
+    forest = load_default(DEFAULT) if forest is None else forest
+    out.mkdir(parents=True, exist_ok=True)
+    if fill_rows is None:
+        prev = out / "report.json"
+        fill_rows = 0.0
+        if prev.exists():
+            fr = json.loads(prev.read_text()).get("frame_rates")
+            if fr:
+                fill_rows = fr["fill_rows"]
+    ks = sorted({k for _, _, k in points}, reverse=True)
+    acc = accuracy(forest, ks, images=images, log=log)
+    rows = []
+    for label, changes, k in points:
+        f = truncated_forest(forest, k) if k != forest.n_trees else forest
+        cfg = f.config
+        build = BUILDS["default"].replace(name=f"sweep-{label.replace(' ', '')}",
+                                          frame_store=store, **changes)
+        text = core_netlist(cfg, f, build, width, height, cache=out / "netlist")
+        syn = synthesize_core(text, name=f"sweep-{k}t-{store}-{width}x{height}",
+                              cache=out / "synth", route="stages", timeout=timeout, log=log)
+        st = stage_cycles(cfg, build, width, height)
+        cyc = frame_cycles(cfg, build, width, height, fill_rows)
+        rows.append({"label": label, "trees": k, "build": asdict(build),
+                     "resources": syn["resources"], "lut_depth": syn["lut_depth"],
+                     "stage_cycles": st, "cycles_per_pixel": cyc / (width * height),
+                     "fps": build.clock_mhz * 1e6 / cyc, "mae": acc[k]["global"],
+                     "average": render.terms_text(cfg),
+                     "mae_patterns": acc[k], "synth_seconds": syn["seconds"]})
+        log(f"  {label}: LUT {syn['resources']['LUT']:,} DSP {syn['resources']['DSP48E1']} "
+            f"RAMB36 {syn['resources']['RAMB36']:g}, {rows[-1]['fps']:.1f} fps, "
+            f"MAE {acc[k]['global']:.4f}")
+        # Written after every point: a sweep cut short keeps what it measured.
+        res = {"generated": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+               "width": width, "height": height, "frame_store": store,
+               "fill_rows": fill_rows, "images": ", ".join(images) if images else "all 12",
+               "rows": rows, "planned": [p[0] for p in points]}
+        (out / "sweep.json").write_text(json.dumps(res, indent=1, default=str) + "\n")
+        (out / "sweep.md").write_text(render.sweep_markdown(res, reference))
+        render.sweep_plots(res, out)
+    return res
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tauflow.tools.report", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("what", nargs="?", default="report", choices=["report", "sweep"])
+    p.add_argument("--out", default="build/report",
+                   help="output folder (default build/report, under the current folder)")
+    p.add_argument("--synth", choices=["stages", "full"], default=DEFAULT_ROUTE,
+                   help=f"synthesis route (default {DEFAULT_ROUTE})")
+    p.add_argument("--frames", type=int, default=3, help="frames to simulate (default 3)")
+    p.add_argument("--no-sim", action="store_true", help="skip the simulation")
+    p.add_argument("--sim-size", default=None,
+                   help="simulated core frame WxH (default the report's frame, 320x240; "
+                        "other sizes give the 320x240 figures from the measured per-frame "
+                        "fill, see frame_rates)")
+    p.add_argument("--store", choices=["ddr", "onchip", "both"], default="both",
+                   help="frame store(s) of the report's rows (default both)")
+    p.add_argument("--images", type=int, help="sweep: first N Table 1 images only")
+    p.add_argument("--timeout", type=float, help="seconds allowed per Yosys run")
+    p.add_argument("--reference", default="build/eval/flow.json",
+                   help="sweep: the `make eval` flow.json quoted beside a run on fewer images")
+    a = p.parse_args(argv)
+    out = Path(a.out)
+    t0 = time.monotonic()
+    try:
+        if a.what == "sweep":
+            from tauflow.model.evaluate import EVAL_IMAGES
+            imgs = list(EVAL_IMAGES[: a.images]) if a.images else None
+            res = sweep(out=out, images=imgs, timeout=a.timeout, reference=Path(a.reference))
+            print(render.sweep_markdown(res, Path(a.reference)))
+        else:
+            stores = ("ddr", "onchip") if a.store == "both" else (a.store,)
+            print(f"make report: synthesis route '{a.synth}' "
+                  f"({'whole core, one Yosys run' if a.synth == 'full' else 'per stage, summed'})")
+            sim_size = None
+            if a.sim_size:
+                sim_size = tuple(int(v) for v in a.sim_size.lower().split("x"))
+            rep = report(out=out, route=a.synth, stores=stores, sim=not a.no_sim,
+                         sim_frames_n=a.frames, sim_size=sim_size, timeout=a.timeout)
+            print(render.table(rep))
+            print(f"{out}/report.md, report.json ({time.monotonic() - t0:.0f} s)")
+    except (RuntimeError, ValueError, OSError) as e:
+        print(f"tauflow report: {e}", file=sys.stderr)
+        return 2
+    return 0
