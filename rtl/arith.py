@@ -8,11 +8,13 @@ These build logic inside a caller's module; they are not components.
 from __future__ import annotations
 
 from amaranth.hdl import Mux, Shape, Signal, Value, signed, unsigned
+from amaranth.lib import data
 
 from tauflow.model.config import Fmt
 from tauflow.model.fixedpoint import bits_for
 
-__all__ = ["round_shift", "saturate", "sum_shape", "sum_tree", "delay", "interval"]
+__all__ = ["round_shift", "saturate", "sum_shape", "sum_layout", "sum_tree", "delay",
+           "interval"]
 
 
 def round_shift(value, s: int):
@@ -43,6 +45,12 @@ def sum_shape(shape, n: int) -> Shape:
     s = Shape.cast(shape)
     width = bits_for(n * lo, n * hi)
     return signed(width) if s.signed else unsigned(width)
+
+
+def sum_layout(elem: data.StructLayout, n: int) -> data.StructLayout:
+    """``elem`` with each field widened to hold a sum of ``n`` of its values
+    (:func:`sum_shape`)."""
+    return data.StructLayout({name: sum_shape(f.shape, n) for name, f in elem})
 
 
 def sum_tree(m, values, *, domain: str = "sync", name: str = "sum"):

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from amaranth.hdl import Module, Mux, Signal, Value
-from amaranth.lib import data, stream, wiring
+from amaranth.hdl import Module, Mux, Signal
+from amaranth.lib import data, wiring
 from amaranth.lib.memory import Memory
-from amaranth.lib.wiring import In, Out
 
-from .arith import sum_shape
+from .arith import sum_layout
 from .layouts import element_layout
+from .raster import RasterScan, window_signature
 
 __all__ = ["ColumnSum"]
 
@@ -22,8 +22,10 @@ class ColumnSum(wiring.Component):
     written at the same address: the last ``size`` rows of elements, as a circular
     buffer of ``size * width`` words (the oldest row is overwritten by the newest), and
     one column sum ``V`` per column (``width`` words).  Read latency 1 on both.  The
-    ``r`` rows below the frame are generated without input at the end of each frame.
-    Framing is regenerated from the frame size.
+    frame is walked by a :class:`~.raster.RasterScan` with ``pad_rows = r`` (buffered:
+    the memories are read in the step's cycle): the ``r`` rows below the frame are
+    generated without input at the end of each frame.  Framing is regenerated from the
+    frame size.
 
     Throughput: one beat per cycle; ``(height + r) * width`` steps per frame (``r *
     width`` input-only steps at the start, ``r * width`` output-only steps at the end).
@@ -31,105 +33,77 @@ class ColumnSum(wiring.Component):
     Parameters
     ----------
     size : int
-        Window height, odd.
+        Rows summed: odd, at least 3.
     elem : data.StructLayout
         Fields to sum.
     width, height : int
-        Frame size (``width >= 2``).
+        Frame size (``width >= 2``, as for :class:`~.line_window.LineWindow`).
 
     Attributes
     ----------
     i : In(stream.Signature(element_layout(elem)))
         Elements in raster order.
     o : Out(stream.Signature(element_layout(ColumnSum.sum_layout(elem, size))))
-        Column sums, each field widened to hold ``size`` times its range.  Latency: the
-        beat of ``(y, x)`` is valid 2 cycles after the input beat of ``(y + r, x)`` is
-        taken (or generated below the frame).
+        The sums down the columns (:func:`~.arith.sum_layout`).  Latency: the beat of
+        ``(y, x)`` is valid 2 cycles after the input beat of ``(y + r, x)`` is taken
+        (or generated below the frame).
     """
 
     def __init__(self, *, size: int, elem: data.StructLayout, width: int, height: int):
-        if size < 3 or size % 2 == 0:
-            raise ValueError(f"size must be odd and at least 3, got {size}")
-        if width < 2 or height < 1:
-            raise ValueError("frame must be at least 2 pixels wide and 1 high")
         self._size, self._elem, self._width, self._height = size, elem, width, height
-        super().__init__({
-            "i": In(stream.Signature(element_layout(elem))),
-            "o": Out(stream.Signature(element_layout(self.sum_layout(elem, size)))),
-        })
+        # Width 2 at least: a column's reads must follow its writes a row earlier.
+        super().__init__(window_signature(size=size, elem=elem, width=width, height=height,
+                                          o=element_layout(sum_layout(elem, size)),
+                                          min_width=2))
 
-    @staticmethod
-    def sum_layout(elem: data.StructLayout, size: int) -> data.StructLayout:
-        """Layout of the sums."""
-        return data.StructLayout({name: sum_shape(f.shape, size) for name, f in elem})
+    sum_layout = staticmethod(sum_layout)
 
     def elaborate(self, platform):
         m = Module()
         n, w, h = self._size, self._width, self._height
-        r = n // 2
-        elem, sums = self._elem, self.sum_layout(self._elem, self._size)
+        elem, sums = self._elem, sum_layout(self._elem, self._size)
 
         m.submodules.history = rows = Memory(shape=elem, depth=n * w, init=[])
         m.submodules.sums = cols = Memory(shape=sums, depth=w, init=[])
         rows_rd, rows_wr = rows.read_port(), rows.write_port()
         cols_rd, cols_wr = cols.read_port(), cols.write_port()
 
-        # Step counters: time row t (input row t, output row t - r), column x, and the
-        # circular buffer's address of (t mod size, x).
-        t = Signal(range(h + r))
-        x = Signal(range(w))
-        addr = Signal(range(n * w))
-        need = t < h
+        m.submodules.scan = scan = RasterScan(elem=elem, width=w, height=h, pad_rows=n // 2,
+                                              buffered=True)
+        wiring.connect(m, wiring.flipped(self.i), scan.i)
+        b = scan.o.payload
+        b_moves = scan.o.valid & scan.o.ready
 
-        b_valid, b_out, b_sof, b_eol = Signal(), Signal(), Signal(), Signal()
-        b_data = Signal(elem)
+        # The circular buffer's address of (t mod size, x), t = scan.row the input row.
+        addr = Signal(range(n * w))
+        b_addr = Signal(range(n * w))
         b_first = Signal()     # t == 0: no previous column sum
         b_old = Signal()       # t >= size: the row leaving the window is inside the frame
-        b_x = Signal(range(w))
-        b_addr = Signal(range(n * w))
 
-        out_free = ~self.o.valid | self.o.ready
-        b_moves = b_valid & (~b_out | out_free)
-        b_free = ~b_valid | b_moves
-        step = b_free & (~need | self.i.valid)
         m.d.comb += [
-            self.i.ready.eq(b_free & need),
-            rows_rd.addr.eq(addr), rows_rd.en.eq(step),
-            cols_rd.addr.eq(x), cols_rd.en.eq(step),
+            scan.o.ready.eq(~b.emit | ~self.o.valid | self.o.ready),
+            rows_rd.addr.eq(addr), rows_rd.en.eq(scan.step),
+            cols_rd.addr.eq(scan.col), cols_rd.en.eq(scan.step),
         ]
-
-        with m.If(step):
+        with m.If(scan.step):
             m.d.sync += [
-                b_valid.eq(1),
-                Value.cast(b_data).eq(Mux(need, Value.cast(self.i.payload.data), 0)),
-                b_first.eq(t == 0),
-                b_old.eq(t >= n),
-                b_out.eq(t >= r),
-                b_sof.eq((t == r) & (x == 0)),
-                b_eol.eq(x == w - 1),
-                b_x.eq(x),
+                b_first.eq(scan.row == 0),
+                b_old.eq(scan.row >= n),
                 b_addr.eq(addr),
                 addr.eq(Mux(addr == n * w - 1, 0, addr + 1)),
             ]
-            with m.If(x == w - 1):
-                m.d.sync += [x.eq(0), t.eq(Mux(t == h + r - 1, 0, t + 1))]
-            with m.Else():
-                m.d.sync += x.eq(x + 1)
-        with m.Elif(b_moves):
-            m.d.sync += b_valid.eq(0)
 
         new = Signal(sums)
         for name, _ in elem:
             prev = Mux(b_first, 0, cols_rd.data[name])
             leaving = Mux(b_old, rows_rd.data[name], 0)
-            m.d.comb += new[name].eq(prev + b_data[name] - leaving)
+            m.d.comb += new[name].eq(prev + b.data[name] - leaving)
         m.d.comb += [
-            rows_wr.addr.eq(b_addr), rows_wr.en.eq(b_moves), rows_wr.data.eq(b_data),
-            cols_wr.addr.eq(b_x), cols_wr.en.eq(b_moves), cols_wr.data.eq(new),
+            rows_wr.addr.eq(b_addr), rows_wr.en.eq(b_moves), rows_wr.data.eq(b.data),
+            cols_wr.addr.eq(b.col), cols_wr.en.eq(b_moves), cols_wr.data.eq(new),
         ]
-        with m.If(b_moves & b_out):
-            m.d.sync += [self.o.valid.eq(1), self.o.payload.data.eq(new),
-                         self.o.payload.sof.eq(b_sof), self.o.payload.eol.eq(b_eol)]
-        with m.Elif(self.o.ready):
-            m.d.sync += self.o.valid.eq(0)
+        load = b_moves & b.emit
+        scan.drive(m, self.o, load)
+        with m.If(load):
+            m.d.sync += self.o.payload.data.eq(new)
         return m

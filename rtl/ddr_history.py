@@ -58,24 +58,20 @@ class DdrHistory(wiring.Component):
     cycle): about ``max(1, (nt - 1) * 16 / data_width)``, the read data channel being the
     bottleneck (``(nt - 1) * burst_pixels * 16 / data_width`` beats per chunk of
     ``burst_pixels`` pixels; writes use the separate write channel), when ``slots`` hide
-    the chunk turnaround (read of a chunk, its output, its write response).  Measured
-    on cocotbext-axi's ``AxiRam`` (``tests/test_rtl_ddr_history.py``): 3.50 at the
-    default configuration (``nt = 15``) with 64-bit data and 16-pixel bursts and 1.75
-    with 128-bit data (the bound); at ``small_config()`` (``nt = 5``) 1.00 with 128-bit
-    data and ``slots=3``, 2.00 with 32-bit data (the bound), 1.41 with 64-bit data and 2
-    slots (a chunk's output, 16 cycles, no longer hides the next-but-one chunk's reads
-    behind the write response; 3 slots reach 1).  With one chunk per frame
-    (``width * height == burst_pixels``) every chunk waits for the previous chunk's write
-    response: about 3 cycles per pixel there.
+    the chunk turnaround (read of a chunk, its output, its write response); with fewer
+    slots, once a chunk's output (``burst_pixels`` cycles) no longer hides the
+    next-but-one chunk's reads behind the write response, more.  With one chunk per
+    frame (``width * height == burst_pixels``) every chunk waits for the previous
+    chunk's write response.  ``tests/test_rtl_ddr_history.py`` measures these on
+    cocotbext-axi's ``AxiRam``.
 
-    Bandwidth: ``2 * (nt - 1)`` bytes read and 2 written per pixel, all in full bursts:
-    28 + 2 = 30 bytes per pixel at the default configuration, 8 + 2 = 10 at
-    ``small_config()``.  Before the history is full the reads are made anyway (the
+    Bandwidth (:meth:`bytes_per_pixel`): ``2 * (nt - 1)`` bytes read and 2 written per
+    pixel, all in full bursts.  Before the history is full the reads are made anyway (the
     memory content there is undefined), but their words are not used (see ``o``).
 
     On-chip memory: read buffer ``(nt - 1) * slots * burst_pixels`` words and write
-    buffer ``slots * burst_pixels`` words of ``cfg.fx.dog`` (:meth:`buffer_bits`; 5 760
-    bits at the default configuration and parameters), LUT RAM sized; read ports
+    buffer ``slots * burst_pixels`` words of ``cfg.fx.dog`` (:meth:`buffer_bits`), LUT
+    RAM sized; read ports
     synchronous, latency 1 cycle.
 
     Parameters

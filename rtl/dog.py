@@ -29,11 +29,10 @@ class DoG(wiring.Component):
     rounded by ``shifts["dog"]`` and saturated to ``cfg.fx.dog``.  Each direction is a
     :class:`~.fir.SymmetricFir` with ``mults`` multipliers: pairs sharing a coefficient
     are pre-added and zero taps are skipped, so each direction does
-    ``T = nonzero(g1 half) + nonzero(g2 half)`` products per pixel (25 at the default
-    configuration, 8 at ``small_config()``).
+    ``T = nonzero(g1 half) + nonzero(g2 half)`` products per pixel.
 
-    Cycles per pixel: ``cycles = ceil(T / mults)`` (``mults=1``: 25 at the default
-    configuration, 2 multipliers in all; ``mults=T``: 1, ``2 T`` multipliers), plus per
+    Cycles per pixel: ``cycles = ceil(T / mults)`` (``mults=1``: ``T``, 2 multipliers in
+    all; ``mults=T``: 1, ``2 T`` multipliers), plus per
     frame about ``(dog_size // 2) * (width + height)`` cycles of line/frame padding.
 
     Parameters
@@ -53,9 +52,8 @@ class DoG(wiring.Component):
         ``sof`` / ``eol``.  Latency: pixel ``(y, x)`` needs input pixel
         ``(y + r, x + r)`` (``r = dog_size // 2``; zeros generated beyond the frame);
         at one cycle per pixel it leaves :meth:`min_latency` cycles after that input
-        (19 at ``small_config()``, ``mults=8``; up to ``2 r`` more next to padding
-        steps).  With fewer multipliers both filters take ``cycles`` per pixel and the
-        delay grows with them (34 to 55 cycles at ``small_config()``, ``mults=1``).
+        (up to ``2 r`` more next to padding steps).  With fewer multipliers both filters
+        take ``cycles`` per pixel and the delay grows with them.
     """
 
     def __init__(self, *, cfg: Config, width: int, height: int, mults: int = 1):

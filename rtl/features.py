@@ -72,13 +72,13 @@ class Features(wiring.Component):
     log unit of its own per channel.  The logs of a pixel are held in a bank while that
     happens; the differences and saturations go into the output register.
 
-    Cycles per pixel: :attr:`cycles` = ``max(ceil(2 n_features / lanes), levels + 2)``
-    (``cycles=60``: 3 units, 46 cycles at the default configuration; one unit per
-    energy, ``cycles=1``: 136 units, 10 cycles).  The whole datapath holds while the
-    output beat waits.
+    Cycles per pixel: :attr:`cycles` = ``max(ceil(2 n_features / lanes), levels + 2)``,
+    :attr:`lanes` the fewest units that reach the ``cycles`` asked for
+    (:func:`features_plan`; ``cycles=1``: one unit per energy).  The whole datapath holds
+    while the output beat waits.
 
-    Memory: one ROM of ``2**log_mantissa`` words of ``log_frac`` bits per log unit
-    (``lanes + 2``; 5 x 1024 x 12 bits at the default configuration and ``cycles=60``).
+    Memory: one ROM of ``2**cfg.fx.log_mantissa`` words of ``cfg.fx.log_frac`` bits per
+    log unit, ``lanes + 2`` units: ``(lanes + 2) * 2**log_mantissa * log_frac`` bits.
 
     Parameters
     ----------

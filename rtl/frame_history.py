@@ -27,9 +27,8 @@ class FrameHistory(wiring.Component):
     register.  Pixel addresses and the frame index follow from the frame size (a
     counter of the pixels taken); ``sof`` is not looked at.
 
-    Memory: ``(nt - 1) * width * height * cfg.fx.dog.width`` bits; at the default
-    configuration (``nt = 15``, 12-bit words) and 320 x 240, 14 banks of 76 800 words,
-    12 902 400 bits.  Each bank has one synchronous read port (latency 1 cycle,
+    Memory (:meth:`memory_bits`): ``(nt - 1) * width * height * cfg.fx.dog.width``
+    bits.  Each bank has one synchronous read port (latency 1 cycle,
     not transparent: a read of the address written in the same cycle returns the old
     word, the one of the oldest frame) and one write port.
 

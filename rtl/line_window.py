@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 from amaranth.hdl import Cat, Module, Mux, Signal, Value
-from amaranth.lib import data, stream, wiring
+from amaranth.lib import data, wiring
 from amaranth.lib.memory import Memory
-from amaranth.lib.wiring import In, Out
 
-from .layouts import element_layout, window_layout
+from .layouts import window_layout
+from .raster import RasterScan, window_signature
 
 __all__ = ["LineWindow"]
 
@@ -22,10 +22,12 @@ class LineWindow(wiring.Component):
     of ``width`` words, each word the column's ``size - 1`` elements (one read port,
     latency 1, and one write port on the same address one cycle later).
 
-    The output of row ``y`` needs input row ``y + r``; for the last ``r`` rows of a frame
-    the stage generates the zero rows below the frame itself, without input, so a frame's
-    last output beat leaves without waiting for the next frame.  Framing (``sof``,
-    ``eol``) is regenerated from the frame size; the input's framing bits are not used.
+    The output of row ``y`` needs input row ``y + r``: the frame is walked by a
+    :class:`~.raster.RasterScan` with ``pad_rows = r`` (buffered: the memory is read in
+    the step's cycle), which generates the ``r`` zero rows below the frame without input,
+    so a frame's last output beat leaves without waiting for the next frame.  Framing
+    (``sof``, ``eol``) is regenerated from the frame size; the input's framing bits are
+    not used.
 
     Throughput: one beat per cycle.  Per frame the stage takes ``(height + r) * width``
     steps: ``r * width`` input-only steps at the start, ``r * width`` output-only steps
@@ -34,31 +36,28 @@ class LineWindow(wiring.Component):
     Parameters
     ----------
     size : int
-        Window height, odd.
+        Window height: odd, at least 3.
     elem : shape or layout
         One element.
     width, height : int
-        Frame size (``width >= 2``).
+        Frame size; ``width >= 2``, so that the memory's write of a column, one cycle
+        after its read, comes before the column is read again.
 
     Attributes
     ----------
     i : In(stream.Signature(element_layout(elem)))
-        Elements in raster order.
+        Elements, one per pixel in raster order; not taken while the rows below the
+        frame are generated.
     o : Out(stream.Signature(window_layout(elem, size)))
         ``win[k]`` = row ``y - r + k``.  Latency: the beat of ``(y, x)`` is valid 2 cycles
         after the input beat of ``(y + r, x)`` is taken (or generated, below the frame).
     """
 
     def __init__(self, *, size: int, elem, width: int, height: int):
-        if size < 3 or size % 2 == 0:
-            raise ValueError(f"size must be odd and at least 3, got {size}")
-        if width < 2 or height < 1:
-            raise ValueError("frame must be at least 2 pixels wide and 1 high")
         self._size, self._elem, self._width, self._height = size, elem, width, height
-        super().__init__({
-            "i": In(stream.Signature(element_layout(elem))),
-            "o": Out(stream.Signature(window_layout(elem, size))),
-        })
+        # Width 2 at least: a column's read must follow its write a row earlier.
+        super().__init__(window_signature(size=size, elem=elem, width=width, height=height,
+                                          o=window_layout(elem, size), min_width=2))
 
     def elaborate(self, platform):
         m = Module()
@@ -71,68 +70,43 @@ class LineWindow(wiring.Component):
         rd = lines.read_port()
         wr = lines.write_port()
 
-        # Step counters: time row t (input row t, output row t - r) and column x.
-        t = Signal(range(h + r))
-        x = Signal(range(w))
-        # Bit j: row t - j lies inside the frame.
+        m.submodules.scan = scan = RasterScan(elem=elem, width=w, height=h, pad_rows=r,
+                                              buffered=True)
+        wiring.connect(m, wiring.flipped(self.i), scan.i)
+        b = scan.o.payload
+        b_moves = scan.o.valid & scan.o.ready
+
+        # Bit j: row t - j lies inside the frame (t = scan.row, the input row).
         inside = Signal(n, init=1)
-        need = t < h
-
-        b_valid = Signal()
-        b_data = Signal(elem)
         b_inside = Signal(n)
-        b_out = Signal()
-        b_sof = Signal()
-        b_eol = Signal()
-        b_x = Signal(range(w))
-
-        out_free = ~self.o.valid | self.o.ready
-        b_moves = b_valid & (~b_out | out_free)
-        b_free = ~b_valid | b_moves
-        step = b_free & (~need | self.i.valid)
 
         m.d.comb += [
-            self.i.ready.eq(b_free & need),
-            rd.addr.eq(x),
-            rd.en.eq(step),
+            scan.o.ready.eq(~b.emit | ~self.o.valid | self.o.ready),
+            rd.addr.eq(scan.col),
+            rd.en.eq(scan.step),
         ]
-
-        with m.If(step):
-            m.d.sync += [
-                b_valid.eq(1),
-                Value.cast(b_data).eq(Mux(need, Value.cast(self.i.payload.data), 0)),
-                b_inside.eq(inside),
-                b_out.eq(t >= r),
-                b_sof.eq((t == r) & (x == 0)),
-                b_eol.eq(x == w - 1),
-                b_x.eq(x),
-            ]
-            with m.If(x == w - 1):
-                m.d.sync += x.eq(0)
-                with m.If(t == h + r - 1):
-                    m.d.sync += [t.eq(0), inside.eq(1)]
+        with m.If(scan.step):
+            m.d.sync += b_inside.eq(inside)
+            with m.If(scan.col == w - 1):
+                with m.If(scan.row == h + r - 1):
+                    m.d.sync += inside.eq(1)
                 with m.Else():
-                    m.d.sync += [t.eq(t + 1), inside.eq(Cat(t + 1 < h, inside[:-1]))]
-            with m.Else():
-                m.d.sync += x.eq(x + 1)
-        with m.Elif(b_moves):
-            m.d.sync += b_valid.eq(0)
+                    m.d.sync += inside.eq(Cat(scan.row + 1 < h, inside[:-1]))
 
+        new = Value.cast(b.data)
         old = Value.cast(rd.data)
-        ew = Value.cast(b_data).shape().width
+        ew = new.shape().width
         m.d.comb += [
-            wr.addr.eq(b_x),
+            wr.addr.eq(b.col),
             wr.en.eq(b_moves),
-            Value.cast(wr.data).eq(Cat(Value.cast(b_data), old[:ew * (n - 2)])),
+            Value.cast(wr.data).eq(Cat(new, old[:ew * (n - 2)])),
         ]
 
         win = self.o.payload.win
-        rows = [Value.cast(b_data)] + [old[ew * (j - 1):ew * j] for j in range(1, n)]
-        with m.If(b_moves & b_out):
-            m.d.sync += self.o.valid.eq(1)
+        rows = [new] + [old[ew * (j - 1):ew * j] for j in range(1, n)]
+        load = b_moves & b.emit
+        scan.drive(m, self.o, load)
+        with m.If(load):
             for j in range(n):
                 m.d.sync += Value.cast(win[n - 1 - j]).eq(Mux(b_inside[j], rows[j], 0))
-            m.d.sync += [self.o.payload.sof.eq(b_sof), self.o.payload.eol.eq(b_eol)]
-        with m.Elif(self.o.ready):
-            m.d.sync += self.o.valid.eq(0)
         return m

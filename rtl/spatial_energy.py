@@ -430,31 +430,24 @@ class SpatialEnergy(wiring.Component):
     the next frame.  Every multiplier has registered operands and product.
 
     Cycles per pixel: :attr:`cycles` (:meth:`cycles_per_pixel`, at most the ``cycles``
-    asked for; each bank has ``ceil(products / cycles)`` multipliers), plus per frame
-    at most about ``(r + 2) * width * cycles`` while the line windows fill and drain (the
-    horizontal channel takes no new frame until its padding rows are out; measured at
-    the default configuration on 8 x 48 frames: ``r + 2.3`` rows).  Default
-    ``cycles=58``: 58 cycles per pixel and 110 multipliers at the default configuration
-    (per channel 7 Gauss, 45 Gabor, 3 squarers; :meth:`multipliers_of`), so about
-    ``58 * (240 + 22.3) / 240 = 63.4`` per pixel over a 320 x 240 frame (``cycles=60``:
-    106 multipliers, 65.6); ``cycles=8``: 8 cycles per pixel, 770 multipliers;
-    ``cycles=1``: one per pixel, 6154.
+    asked for; each bank has ``ceil(products / cycles)`` multipliers: per channel the
+    Gauss and Gabor banks and the squarers, :meth:`multipliers_of`), plus per frame
+    at most about ``(r + 2) * width * cycles`` while the line windows fill and drain
+    (the horizontal channel takes no new frame until its padding rows are out).
 
     Latency (no stalls): pixel ``(y, x)`` needs input pixel ``(y + r, x + r)`` (zeros
     generated beyond the frame).  Inside the stage each channel spends
     ``4 + ceil(log2(Gauss multipliers))`` cycles in the Gauss filter
     (:attr:`SymmetricFir.latency`) and :attr:`GaborEnergy.latency` in the Gabor and
-    squarers (``levels + squarer slots + 10``: 57 at the default configuration and
-    ``cycles=58``), besides the windows (2 and 1 cycles) and FIFOs; compute-bound (more
-    than one cycle per pixel) the input runs ahead of the output by up to the FIFO
-    depth, so the output of ``(y, x)`` trails the input of ``(y + r, x + r)`` by a few
-    ``cycles`` periods (the tests print the measured range).
+    squarers (``levels + squarer slots + 10``), besides the windows (2 and 1 cycles)
+    and FIFOs; compute-bound (more than one cycle per pixel) the input runs ahead of the
+    output by up to the FIFO depth, so the output of ``(y, x)`` trails the input of
+    ``(y + r, x + r)`` by a few ``cycles`` periods (the tests print the measured range).
 
     Memory (:meth:`memory_bits`): the two line windows, ``(ns - 1) * width * (2F - 1) *
-    (temporal + spatial_mid bits)``: ``40 * 320 * 17 * (16 + 18) = 7 398 400`` bits at
-    the default configuration and width 320 (one ``amaranth.lib.memory.Memory`` each,
-    words of ``(ns - 1) (2F - 1)`` codes, read latency 1); plus two FIFOs of ``r + 2``
-    beats (``22 * (274 + 308)`` bits) and the shift registers of the row windows
+    (temporal + spatial_mid bits)`` (one ``amaranth.lib.memory.Memory`` each, words of
+    ``(ns - 1) (2F - 1)`` codes, read latency 1); plus two FIFOs of ``r + 2`` beats of
+    the channel's codes (:func:`gap_fifo`) and the shift registers of the row windows
     (``ns (2F - 1)`` codes each).
 
     Parameters

@@ -64,8 +64,7 @@ class TemporalGabor(wiring.Component):
     for all frequencies.  Each non-negative frequency ``cfg.ft_pos[f]`` takes
     ``nt // 2 + 1`` real-part and ``nt // 2`` imaginary-part products of these by the
     quantised taps (``fixed.taps(cfg)``), none for the imaginary part of ``fT = 0`` and
-    none for a zero coefficient (:func:`temporal_terms`: 114 products at the default
-    configuration, 8 at ``small_config()``).
+    none for a zero coefficient (:func:`temporal_terms`).
 
     The products are dealt to a bank of ``mults`` multipliers, each doing ``cycles``
     consecutive products per pixel (:func:`temporal_schedule`).  Each multiplier is a
@@ -76,23 +75,21 @@ class TemporalGabor(wiring.Component):
     no sequencing is left.  Partial sums of an output from several multipliers meet in a
     registered adder tree; the result is shifted right by
     ``s = fixed.shifts(cfg)["temporal"]`` and saturated to ``cfg.fx.temporal`` in the
-    output register.  All sums are exact (operands 13 bits, coefficients 16, products
-    and accumulators 29 at the default formats).
+    output register.  All sums are exact (operand, coefficient, product and accumulator
+    widths follow from the formats and taps).
 
-    Cycles per pixel: ``cycles = ceil(T / mults)`` for ``T`` products (default
-    ``mults=2``: 57 at the default configuration; ``mults >= T``: 1, one multiplier per
-    product); no per-frame overhead.
+    Cycles per pixel: ``cycles = ceil(T / mults)`` for ``T`` products (``mults >= T``:
+    1, one multiplier per product); no per-frame overhead.
 
     Latency: ``cycles + 7 + L`` cycles from an input transfer to its output beat's
     ``valid`` when the output is not stalled, ``L`` the depth of the adder tree
-    (:attr:`latency`; 65 at the default configuration with ``mults=2``, 11 with all
-    products in parallel).  The whole datapath holds while the output beat waits
+    (:attr:`latency`).  The whole datapath holds while the output beat waits
     (``o.valid & ~o.ready``); the input takes at most one beat every ``cycles`` cycles.
 
     Memory: with ``history="onchip"``, :meth:`FrameHistory.memory_bits`,
-    ``(nt - 1) * width * height * 12`` bits: 12 902 400 bits at the default
-    configuration and 320 x 240.  With ``history="external"`` none: the windows come in
-    on ``i`` from a frame store outside (:class:`~.ddr_history.DdrHistory`).
+    ``(nt - 1) * width * height * cfg.fx.dog.width`` bits.  With
+    ``history="external"`` none: the windows come in on ``i`` from a frame store outside
+    (:class:`~.ddr_history.DdrHistory`).
 
     Parameters
     ----------
