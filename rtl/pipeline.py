@@ -13,13 +13,15 @@ from tauflow.model import fixed
 from tauflow.model.config import Config
 from tauflow.model.nodemem import QuantForest, node_word_bits
 
+from .border_mask import BorderMask
 from .divergence import Divergence
 from .dog import DoG
 from .downsample import Downsample
 from .features import Features
 from .forest import Forest
+from .frame_sync import BankSwitch, FrameLatch, FrameValidity
 from .framer import FrameError, Framer
-from .layouts import flow_layout, pixel_layout, result_layout
+from .layouts import pixel_layout, result_layout
 from .smooth import Smooth
 from .folded import spatial_stage
 from .temporal_gabor import TemporalGabor
@@ -55,6 +57,19 @@ class StreamRegister(wiring.Component):
 
 
 @dataclass(frozen=True)
+class Target:
+    """What a build is for: camera frames of ``width`` x ``height`` at ``fps``."""
+
+    width: int = 320
+    height: int = 240
+    fps: float = 30.0
+
+    def budget(self, clock_mhz: float) -> float:
+        """Cycles per pixel the target allows at ``clock_mhz``."""
+        return clock_mhz * 1e6 / (self.fps * self.width * self.height)
+
+
+@dataclass(frozen=True)
 class Build:
     """Build-time settings of the core: its parallelism and options.
 
@@ -68,38 +83,49 @@ class Build:
     ``frame_store``: ``"onchip"`` (block RAM) or ``"ddr"`` (AXI4 master);
     ``downsample``: 1, 2 or 4 (camera frames that much larger than the core's);
     ``debug``: results carry ``vx``, ``vy``, ``div_s`` too; ``clock_mhz``: the clock the
-    constraints target.
+    constraints target; ``target``: the frame size and rate it is built for, whose
+    cycle budget (:attr:`budget`) every stage's schedule must meet.
     """
 
     name: str = "default"
     dog_mults: int = 1
     temporal_mults: int = 2
-    #: At least ``cfg.ns``: the folded stage (:mod:`.folded`, memory windows walked one
-    #: element a cycle); below it, the parallel one (:mod:`.spatial_energy`).
+    #: The folded stage (:mod:`.folded`, memory windows walked one element a cycle; in
+    #: lanes below ``cfg.ns``), or ``spatial_form="parallel"`` (:mod:`.spatial_energy`,
+    #: register windows, below ``cfg.ns`` only).
     spatial_cycles: int = 44
+    spatial_form: str = "folded"
     feature_cycles: int = 60
     walkers: int = 1
     lanes: int = 1
     forest_banks: int = 2
-    #: External memory by default: on-chip, the 320x240 history (12.9 Mbit) and the
-    #: spatial line buffers (7.4 Mbit) would not fit an XC7Z045's 19.6 Mbit of block RAM.
+    #: External memory by default: on chip, the history (``FrameHistory.memory_bits``) and
+    #: the spatial line memories together outgrow an XC7Z045's block RAM at 320x240.
     frame_store: str = "ddr"
     downsample: int = 1
     debug: bool = False
     clock_mhz: float = 150.0
+    target: Target = Target()
+
+    @property
+    def budget(self) -> float:
+        """Cycles per pixel the target allows at the build's clock."""
+        return self.target.budget(self.clock_mhz)
 
     def replace(self, **changes) -> "Build":
         import dataclasses
         return dataclasses.replace(self, **changes)
 
 
-#: The named builds: ``default`` for 320 x 240 at 30 fps at 150 MHz (at most 65 cycles
-#: per pixel), ``fast`` for 640 x 480 at 60 fps at 200 MHz (at most 10.8; its three node
-#: memory copies per tree are not double-buffered, to save 3.4 Mbit of block RAM).
+#: The named builds: ``default`` for 320 x 240 at 30 fps at 150 MHz, ``fast`` for 640 x 480
+#: at 60 fps at 200 MHz (every stage within the budget: the spatial stage in four folded
+#: lanes, three pixels in the forest; its three node-memory copies per tree are not
+#: double-buffered, to save block RAM).
 BUILDS = {
     "default": Build(),
-    "fast": Build(name="fast", dog_mults=25, temporal_mults=128, spatial_cycles=8,
-                  feature_cycles=8, walkers=2, lanes=3, forest_banks=1, clock_mhz=200.0),
+    "fast": Build(name="fast", dog_mults=3, temporal_mults=14, spatial_cycles=11,
+                  feature_cycles=9, walkers=2, lanes=3, forest_banks=1, clock_mhz=200.0,
+                  target=Target(640, 480, 60.0)),
 }
 
 
@@ -208,9 +234,16 @@ class Pipeline(wiring.Component):
 
     @staticmethod
     def flow_fifo_depth(cfg: Config, width: int) -> int:
-        """Debug results: flow beats between the forest and the TTC table at most (the
-        smoothing window's half height and the divergence's line, plus slack)."""
+        """Debug results: a pixel's flow waits here while the divergence and the
+        smoothing window look ``smooth // 2 + 2`` lines ahead of it (plus 64 beats of
+        slack for the stages' own registers)."""
         return (cfg.smooth // 2 + 2) * width + 64
+
+    @staticmethod
+    def div_fifo_depth(cfg: Config) -> int:
+        """Debug results: a pixel's smoothed divergence waits here for the TTC table's
+        latency (plus 8 beats of slack for the result register)."""
+        return TtcLut.latency(cfg) + 8
 
     def elaborate(self, platform):
         m = Module()
@@ -226,7 +259,7 @@ class Pipeline(wiring.Component):
         m.submodules.temporal = tg = TemporalGabor(cfg=cfg, width=w, height=h,
                                                    mults=b.temporal_mults,
                                                    history="external" if ext else "onchip")
-        m.submodules.spatial = sp = spatial_stage(cfg, b.spatial_cycles)(
+        m.submodules.spatial = sp = spatial_stage(cfg, b.spatial_cycles, b.spatial_form)(
             cfg=cfg, width=w, height=h, cycles=b.spatial_cycles)
         m.submodules.features = ft = Features(cfg=cfg, cycles=b.feature_cycles)
         m.submodules.forest = fo = Forest(cfg, self._qforest, walkers=b.walkers, lanes=b.lanes,
@@ -248,71 +281,49 @@ class Pipeline(wiring.Component):
             wiring.connect(m, dog.o, tg.i)
         wiring.connect(m, tg.o, sp.i)
         # The feature stage keeps each beat on its input for its cycles per pixel; the
-        # spatial stage holds while its output waits (measured: 89 cycles/pixel without
-        # this register, the two stages' 44 + 46 in turn).
+        # spatial stage holds while its output waits: without this register the two take
+        # turns (their cycles per pixel add up).
         m.submodules.sp_reg = sp_reg = StreamRegister(sp.o.payload.shape())
         wiring.connect(m, sp.o, sp_reg.i)
         wiring.connect(m, sp_reg.o, ft.i)
         wiring.connect(m, ft.o, fo.i)
-        # The threshold changes only at a frame's first pixel into the feature stage.
-        thr_live = Signal(Features.threshold_shape(cfg), init=fixed.energy_threshold_code(cfg))
-        take_sof = ft.i.valid & ft.i.ready & ft.i.payload.sof
-        m.d.comb += ft.threshold.eq(Mux(take_sof, self.threshold, thr_live))
-        with m.If(take_sof):
-            m.d.sync += thr_live.eq(self.threshold)
+        m.submodules.threshold = thr = FrameLatch(Features.threshold_shape(cfg),
+                                                  init=fixed.energy_threshold_code(cfg))
+        m.d.comb += [thr.i.eq(self.threshold),
+                     thr.sof_take.eq(ft.i.valid & ft.i.ready & ft.i.payload.sof),
+                     ft.threshold.eq(thr.o)]
         m.d.comb += [fo.wr_tree.eq(self.wr_tree), fo.wr_addr.eq(self.wr_addr),
                      fo.wr_data.eq(self.wr_data), self.forest_overrun.eq(fo.overrun)]
-        # Forest double buffer: pixels walk the active bank, the write port writes the
-        # other.  A commit flips them at the first pixel of the next frame entering the
-        # forest (the Forest latches the bank per pixel: pixels in flight keep theirs).
         if b.forest_banks == 2:
-            active, pending = Signal(), Signal()
-            flip = pending & fo.i.payload.sof
-            inactive_busy = Mux(active, fo.bank_busy[0], fo.bank_busy[1])
-            writable = ~pending & ~inactive_busy
-            m.d.comb += [fo.bank.eq(active ^ flip), fo.wr_bank.eq(~active),
-                         fo.wr_en.eq(self.wr_en & writable),
-                         self.forest_dropped.eq(self.wr_en & ~writable),
-                         self.forest_pending.eq(pending), self.forest_bank.eq(active),
-                         self.forest_writable.eq(writable)]
-            with m.If(self.forest_commit):
-                m.d.sync += pending.eq(1)
-            with m.If(fo.i.valid & fo.i.ready & flip):      # flip wins over a commit
-                m.d.sync += [active.eq(~active), pending.eq(0)]
+            m.submodules.banks = sw = BankSwitch()
+            m.d.comb += [sw.commit.eq(self.forest_commit), sw.wr_en.eq(self.wr_en),
+                         sw.sof.eq(fo.i.payload.sof), sw.take.eq(fo.i.valid & fo.i.ready),
+                         sw.bank_busy.eq(fo.bank_busy),
+                         fo.bank.eq(sw.bank), fo.wr_bank.eq(sw.wr_bank), fo.wr_en.eq(sw.wr_en_o),
+                         self.forest_dropped.eq(sw.dropped), self.forest_pending.eq(sw.pending),
+                         self.forest_bank.eq(sw.active), self.forest_writable.eq(sw.writable)]
         else:
             m.d.comb += [fo.wr_en.eq(self.wr_en), self.forest_writable.eq(1)]
 
-        # Border mask between the forest and the divergence: position of the beat.
-        bx, by = Signal(range(w)), Signal(range(h))
-        inx, iny = Signal(), Signal()
-        mg = cfg.margin
-        flow = Signal(flow_layout(cfg))
-        m.d.comb += [inx.eq((bx >= mg) & (bx < w - mg)), iny.eq((by >= mg) & (by < h - mg)),
-                     flow.eq(fo.o.payload),
-                     flow.ok_x.eq(fo.o.payload.ok_x & inx & iny),
-                     flow.ok_y.eq(fo.o.payload.ok_y & inx & iny)]
-        with m.If(fo.o.valid & fo.o.ready):
-            with m.If(bx == w - 1):
-                m.d.sync += [bx.eq(0), by.eq(Mux(by == h - 1, 0, by + 1))]
-            with m.Else():
-                m.d.sync += bx.eq(bx + 1)
-
+        m.submodules.border = border = BorderMask(cfg=cfg, width=w, height=h)
+        wiring.connect(m, fo.o, border.i)
+        flow = border.o
         # Debug: the flow waits in a FIFO for its pixel's result (fork here, join below).
         if b.debug:
             m.submodules.flow_fifo = ffifo = fifo.SyncFIFOBuffered(
                 width=2 * cfg.fx.flow.width, depth=self.flow_fifo_depth(cfg, w))
-            m.d.comb += [dv.i.valid.eq(fo.o.valid & ffifo.w_rdy),
-                         ffifo.w_en.eq(fo.o.valid & dv.i.ready),
-                         ffifo.w_data.eq(Cat(flow.vx, flow.vy)),
-                         fo.o.ready.eq(dv.i.ready & ffifo.w_rdy)]
+            m.d.comb += [dv.i.valid.eq(flow.valid & ffifo.w_rdy),
+                         ffifo.w_en.eq(flow.valid & dv.i.ready),
+                         ffifo.w_data.eq(Cat(flow.payload.vx, flow.payload.vy)),
+                         flow.ready.eq(dv.i.ready & ffifo.w_rdy)]
         else:
-            m.d.comb += [dv.i.valid.eq(fo.o.valid), fo.o.ready.eq(dv.i.ready)]
-        m.d.comb += dv.i.payload.eq(flow)
+            m.d.comb += [dv.i.valid.eq(flow.valid), flow.ready.eq(dv.i.ready)]
+        m.d.comb += dv.i.payload.eq(flow.payload)
 
         wiring.connect(m, dv.o, sm.i)
         if b.debug:
             m.submodules.div_fifo = dfifo = fifo.SyncFIFOBuffered(
-                width=cfg.fx.div.width, depth=TtcLut.latency(cfg) + 8)
+                width=cfg.fx.div.width, depth=self.div_fifo_depth(cfg))
             m.d.comb += [lut.i.valid.eq(sm.o.valid & dfifo.w_rdy),
                          dfifo.w_en.eq(sm.o.valid & lut.i.ready),
                          dfifo.w_data.eq(sm.o.payload.div_s),
@@ -321,21 +332,8 @@ class Pipeline(wiring.Component):
         else:
             wiring.connect(m, sm.o, lut.i)
 
-        # Frames whose window is not whole and well formed: output frame index against
-        # the last one that must be invalid (mod 2**16; in flight there are a few).
-        nt = cfg.nt
-        in_frame = Signal(16)       # index of the newest input frame begun (valid once begun)
-        out_next = Signal(16)       # index the next output frame will have
-        out_cur = Signal(16)        # index of the output frame in progress
-        until = Signal(16, init=(nt - 2) % (1 << 16))
         m.d.comb += [self.frame_error.eq(framer.error), self.frame_in.eq(framer.frame_start)]
-        with m.If(framer.frame_start):
-            m.d.sync += in_frame.eq(in_frame + 1)
-        with m.If(framer.error.as_value() != 0):
-            # The frame being mended: the one begun last (or, for a stray beat after a
-            # frame, the frame just ended).
-            m.d.sync += until.eq(in_frame + framer.frame_start + nt - 2)
-
+        m.submodules.validity = fv = FrameValidity(nt=cfg.nt)
         free = ~self.o.valid | self.o.ready
         res = lut.o.payload
         if b.debug:
@@ -345,14 +343,14 @@ class Pipeline(wiring.Component):
         else:
             join = lut.o.valid
             m.d.comb += lut.o.ready.eq(free)
-        frame_idx = Mux(res.sof, out_next, out_cur)
-        bad = Signal()
-        m.d.comb += bad.eq(~(until - frame_idx)[15])
+        m.d.comb += [fv.frame_start.eq(framer.frame_start),
+                     fv.error.eq(framer.error.as_value() != 0),
+                     fv.sof.eq(res.sof), fv.take.eq(free & join)]
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += self.o.valid.eq(0)
         m.d.sync += self.frame_out.eq(0)
         with m.If(free & join):
-            code = Mux(bad, fixed.INVALID(cfg), res.ttc)
+            code = Mux(fv.bad, fixed.INVALID(cfg), res.ttc)
             m.d.sync += [self.o.valid.eq(1), self.o.payload.ttc.eq(code),
                          self.o.payload.valid.eq(code != fixed.INVALID(cfg)),
                          self.o.payload.sof.eq(res.sof), self.o.payload.eol.eq(res.eol)]
@@ -362,7 +360,6 @@ class Pipeline(wiring.Component):
                              self.o.payload.vy.eq(ffifo.r_data[fw:]),
                              self.o.payload.div_s.eq(dfifo.r_data)]
             with m.If(res.sof):
-                m.d.sync += [out_cur.eq(out_next), out_next.eq(out_next + 1),
-                             self.frame_out.eq(1)]
+                m.d.sync += self.frame_out.eq(1)
         return m
 
