@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from amaranth.hdl import EnableInserter, Module, Mux, Shape, Signal, signed, unsigned
+from amaranth.hdl import Array, Cat, EnableInserter, Module, Mux, Shape, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
@@ -29,7 +29,7 @@ from .arith import delay, interval, round_shift, saturate
 from .layouts import element_layout, energies_shape, energy_layout, shape_of, temporal_layout
 from .spatial_energy import SpatialEnergy, _signals, fork, gap_fifo, join
 
-__all__ = ["FoldedFilter", "FoldedSpatialEnergy", "combine_groups", "combine_plan",
+__all__ = ["FoldedFilter", "LanedFilter", "FoldedSpatialEnergy", "spatial_lanes", "combine_groups", "combine_plan",
            "combine_period", "spatial_stage"]
 
 #: Read kinds of the window walk: the centre, the element ``k`` back, ``k`` ahead.
@@ -93,6 +93,11 @@ class FoldedFilter(wiring.Component):
     ``cfg.fx.spatial``, squares: one squarer a lane), exactly
     :func:`tauflow.model.fixed.spatial_energy`.
 
+    **Lanes.**  ``step`` and ``phase`` (along ``x`` only): the outputs are the positions
+    ``phase, phase + step, ...`` of each line (:class:`LanedFilter`); ``depth``: window
+    slots along the axis (at least ``ns``; more let the input run ahead of the output
+    being computed).
+
     Cycles per output: ``period`` (at least ``ns``; Gabor: at least
     :func:`combine_period`).  The whole datapath holds while the output beat waits.
 
@@ -106,9 +111,15 @@ class FoldedFilter(wiring.Component):
     """
 
     def __init__(self, *, cfg: Config, axis: str, kind: str, code, width: int,
-                 height: int, period: int = 0):
+                 height: int, period: int = 0, step: int = 1, phase: int = 0,
+                 depth: int = 0):
         if axis not in ("x", "y") or kind not in ("gauss", "gabor"):
             raise ValueError(f"axis must be x or y and kind gauss or gabor, got {axis}, {kind}")
+        if step < 1 or not 0 <= phase < step or (step > 1 and axis != "x") or phase >= width:
+            raise ValueError(f"step {step} / phase {phase}: outputs every step-th position "
+                             "along x only, 0 <= phase < min(step, width)")
+        self._step, self._phase = step, phase
+        self._depth = max(depth, cfg.ns)
         if cfg.ns < 3:
             raise ValueError(f"ns must be at least 3, got {cfg.ns}")
         self._cfg, self._axis, self._kind = cfg, axis, kind
@@ -150,7 +161,8 @@ class FoldedFilter(wiring.Component):
         w, h = self._w, self._h
         along_x = self._axis == "x"
         A, B = (w, 1) if along_x else (h, w)
-        N = ns * B
+        D = self._depth             # window slots along the axis
+        N = D * B
         nsig, code = self._nsig, self._code
         period = self._period
 
@@ -168,13 +180,22 @@ class FoldedFilter(wiring.Component):
         def dec(v):
             return Mux(v < B, v + N - B, v - B) if N > B else v
 
+        def add(v, d):
+            """``v + d`` mod ``N`` for a constant ``d``."""
+            d %= N
+            return Mux(v >= N - d, v + d - N, v + d) if d else v
+
         # --- input side: position (ia, ib), slot base ibase = slot * B ------------------
         ia, ib = Signal(range(A), name="ia"), Signal(range(max(B, 2)), name="ib")
         ibase = Signal(range(N), name="ibase")
         ahead = Signal(2, name="ahead")   # frames (lines) the input is ahead of the next output
         # --- output side: the next output (oa, ob), slot base obase; the one being read --
-        oa, ob = Signal(range(A), name="oa"), Signal(range(max(B, 2)), name="ob")
-        obase = Signal(range(N), name="obase")
+        step, phase = self._step, self._phase
+        oa = Signal(range(A), name="oa", init=phase)
+        ob = Signal(range(max(B, 2)), name="ob")
+        o_end_a = Signal(name="o_end_a")    # oa is the last output position of its line
+        m.d.comb += o_end_a.eq(oa >= A - step)
+        obase = Signal(range(N), name="obase", init=phase % N)
         oy = Signal(range(h), name="oy")
         ca, cb = Signal(range(A), name="ca"), Signal(range(max(B, 2)), name="cb")
         cbase = Signal(range(N), name="cbase")
@@ -194,15 +215,15 @@ class FoldedFilter(wiring.Component):
         # Input `(ia, ib)` may be written: every output up to (ia + ahead_u A - r - 1, ib)
         # is done, counting from the first unfinished one (the one being read, if any).
         wrap = Signal(name="wrap")
-        m.d.comb += wrap.eq(reading & (oa == 0) & (ob == 0))
+        m.d.comb += wrap.eq(reading & (oa == phase) & (ob == 0))
         ua, ub = Mux(reading, ca, oa), Mux(reading, cb, ob)
         ahead_u = Signal(2, name="ahead_u")
         m.d.comb += ahead_u.eq(ahead + wrap)
-        lim = Signal(range(2 * A + r + 2), name="lim")
+        lim = Signal(range(2 * A + D + 2), name="lim")
         m.d.comb += lim.eq(ia + Mux(ahead_u != 0, A, 0))
         free = Signal(name="free")
-        m.d.comb += free.eq((ahead_u <= 1) & ((ua + r + 1 > lim)
-                                              | ((ua + r + 1 == lim) & (ub > ib))))
+        m.d.comb += free.eq((ahead_u <= 1) & ((ua + D - r > lim)
+                                              | ((ua + D - r == lim) & (ub > ib))))
 
         take = Signal(name="take")
         m.d.comb += [take.eq(self.i.valid & free), self.i.ready.eq(en & free)]
@@ -223,18 +244,23 @@ class FoldedFilter(wiring.Component):
         start = Signal(name="start")
         m.d.comb += start.eq(written & (~active | (j == period - 1)))
         o_wrap = Signal(name="o_wrap")
-        m.d.comb += o_wrap.eq(start & (oa == A - 1) & (ob == B - 1))
+        m.d.comb += o_wrap.eq(start & o_end_a & (ob == B - 1))
         with dp.If(start):
             dp.d.sync += [active.eq(1), j.eq(0), k.eq(0), ca.eq(oa), cb.eq(ob),
                           cbase.eq(obase), lo_lim.eq(oa), hi_lim.eq(A - 1 - oa),
                           lo_base.eq(dec(obase)), hi_base.eq(inc(obase)),
-                          c_eol.eq(ob == B - 1 if not along_x else oa == A - 1),
-                          c_sof.eq(((oy == 0) if along_x else (ob == 0)) & (oa == 0))]
+                          c_eol.eq(ob == B - 1 if not along_x else o_end_a),
+                          c_sof.eq(((oy == 0) if along_x else (ob == 0)) & (oa == phase))]
             with dp.If(ob == B - 1):
-                dp.d.sync += [ob.eq(0), obase.eq(inc(obase)),
-                              oa.eq(Mux(oa == A - 1, 0, oa + 1))]
+                if step == 1:
+                    dp.d.sync += obase.eq(inc(obase))
+                else:       # along x (B = 1): the next output's element, step or a wrap on
+                    last = phase + step * ((A - 1 - phase) // step)
+                    dp.d.sync += obase.eq(Mux(o_end_a, add(obase, A - last + phase),
+                                              add(obase, step)))
+                dp.d.sync += [ob.eq(0), oa.eq(Mux(o_end_a, phase, oa + step))]
                 if along_x:
-                    with dp.If(oa == A - 1):
+                    with dp.If(o_end_a):
                         dp.d.sync += oy.eq(Mux(oy == h - 1, 0, oy + 1))
             with dp.Else():
                 dp.d.sync += ob.eq(ob + 1)
@@ -445,9 +471,98 @@ class FoldedFilter(wiring.Component):
                                 dp.d.sync += energies[(c_cnt - f) * S + s].eq(e_acc + sq)
 
 
+class LanedFilter(wiring.Component):
+    """``lanes`` :class:`FoldedFilter` side by side, lane ``j`` computing the outputs at
+    the columns ``x = j (mod lanes)``: one output every ``period / lanes`` cycles.
+
+    Along ``y`` an output at column ``x`` reads only column ``x``, so lane ``j`` is a
+    filter of a ``width / lanes`` wide frame and takes only its columns (input element
+    ``x`` goes to lane ``x mod lanes``): the line memories are split, not copied.  Along
+    ``x`` every lane sees every element (a fork: an element moves on when every lane has
+    it) and walks its own ``ns``-element window for the outputs ``j, j + lanes, ...``
+    (``step=lanes``, ``phase=j``).  The outputs leave in raster order, lanes ``0 ..
+    lanes - 1`` in turn, framing regenerated.  No lane waits for another except through
+    this order, and every lane has the elements its next output needs no later than the
+    lane whose output is due (they are written in raster order), so the lanes cannot
+    deadlock.  ``width`` must be a multiple of ``lanes``.
+
+    The interface is :class:`FoldedFilter`'s.
+    """
+
+    def __init__(self, *, cfg: Config, axis: str, kind: str, code, width: int, height: int,
+                 period: int, lanes: int):
+        if lanes < 1 or width % lanes:
+            raise ValueError(f"lanes must divide the width: {width} x {height}, {lanes} lanes")
+        self._axis, self._width, self._height = axis, width, height
+        self._lanes = [
+            FoldedFilter(cfg=cfg, axis=axis, kind=kind, code=code,
+                         width=width if axis == "x" else width // lanes, height=height,
+                         period=period, step=lanes if axis == "x" else 1,
+                         phase=j if axis == "x" else 0,
+                         depth=self.x_depth(cfg, lanes) if axis == "x" else 0)
+            for j in range(lanes)]
+        sig = self._lanes[0].signature
+        super().__init__({"i": sig.members["i"], "o": sig.members["o"]})
+
+    @property
+    def period(self) -> int:
+        """Cycles per output of each lane."""
+        return self._lanes[0].period
+
+    @staticmethod
+    def x_depth(cfg: Config, lanes: int) -> int:
+        """Window slots of an ``x`` lane: the ``ns + lanes - 1`` elements that the lanes'
+        current outputs read together, and ``lanes`` more so that the input runs on while
+        they are computed."""
+        return cfg.ns + 2 * lanes - 1 if lanes > 1 else cfg.ns
+
+    def elaborate(self, platform):
+        m = Module()
+        lanes, n = self._lanes, len(self._lanes)
+        for j, f in enumerate(lanes):
+            m.submodules[f"lane{j}"] = f
+            m.d.comb += f.i.payload.eq(self.i.payload)
+        if self._axis == "y":
+            cur = Signal(range(n), name="in_lane")
+            m.d.comb += self.i.ready.eq(Array(f.i.ready for f in lanes)[cur])
+            for j, f in enumerate(lanes):
+                m.d.comb += f.i.valid.eq(self.i.valid & (cur == j))
+            with m.If(self.i.valid & self.i.ready):
+                m.d.sync += cur.eq(Mux(cur == n - 1, 0, cur + 1))
+        else:
+            done = Signal(n, name="taken")
+            ok = Cat(f.i.ready | done[j] for j, f in enumerate(lanes))
+            m.d.comb += self.i.ready.eq(ok.all())
+            for j, f in enumerate(lanes):
+                m.d.comb += f.i.valid.eq(self.i.valid & ~done[j])
+            with m.If(self.i.valid & self.i.ready):
+                m.d.sync += done.eq(0)
+            with m.Else():
+                for j, f in enumerate(lanes):
+                    with m.If(f.i.valid & f.i.ready):
+                        m.d.sync += done[j].eq(1)
+        sel = Signal(range(n), name="out_lane")
+        x, y = Signal(range(self._width), name="ox"), Signal(range(self._height), name="oy")
+        m.d.comb += [self.o.valid.eq(Array(f.o.valid for f in lanes)[sel]),
+                     self.o.payload.data.eq(Array(f.o.payload.data for f in lanes)[sel]),
+                     self.o.payload.sof.eq((x == 0) & (y == 0)),
+                     self.o.payload.eol.eq(x == self._width - 1)]
+        for j, f in enumerate(lanes):
+            m.d.comb += f.o.ready.eq(self.o.ready & (sel == j))
+        with m.If(self.o.valid & self.o.ready):
+            m.d.sync += sel.eq(Mux(sel == n - 1, 0, sel + 1))
+            with m.If(x == self._width - 1):
+                m.d.sync += [x.eq(0), y.eq(Mux(y == self._height - 1, 0, y + 1))]
+            with m.Else():
+                m.d.sync += x.eq(x + 1)
+        return m
+
+
 class FoldedSpatialEnergy(wiring.Component):
     """Spatial Gabor energies of both channels, bit for bit
-    :func:`tauflow.model.fixed.spatial_energy`, from four :class:`FoldedFilter`:
+    :func:`tauflow.model.fixed.spatial_energy`, from four :class:`FoldedFilter` (or,
+    below ``ns`` cycles per pixel, four :class:`LanedFilter` of :func:`spatial_lanes`
+    lanes each):
 
     * horizontal: Gauss along ``y`` (line memory of temporal codes), a FIFO, Gabor along
       ``x`` (a memory of ``ns`` Gauss outputs);
@@ -455,17 +570,22 @@ class FoldedSpatialEnergy(wiring.Component):
       outputs);
 
     a fork in front (the beat moves when both channels have it) and a join behind.
-    Cycles per pixel: :attr:`cycles` = ``max(cycles, ns)`` (the Gabor combiners may ask
-    a few more at small ``ns``); no per-frame fill or drain.  Multipliers: per channel
-    ``n_sig`` (Gauss) + ``n_sig * len(fs)`` (Gabor) + the combiners' squarers, ``n_sig =
-    2 len(ft_pos) - 1``.  Memory: ``ns * width`` elements of each line memory, ``ns`` of
-    each row memory.
+    Cycles per pixel (:meth:`cycles_per_pixel`): one filter's period (``ns`` at least; the
+    Gabor combiners may ask a few more at small ``ns``) divided by the lanes; no
+    per-frame fill or drain.  Multipliers per lane and channel: ``n_sig`` (Gauss) +
+    ``n_sig * len(fs)`` (Gabor) + the combiners' squarers, ``n_sig = 2 len(ft_pos) - 1``.
+    Memory: ``ns * width`` elements of each line memory (split between the lanes), ``ns``
+    of each row memory (one per lane).
 
     The interface is :class:`~.spatial_energy.SpatialEnergy`'s.
     """
 
     def __init__(self, *, cfg: Config, width: int, height: int, cycles: int = 0):
         self._cfg, self._width, self._height = cfg, width, height
+        self._lanes = spatial_lanes(cfg, cycles)
+        if width % self._lanes:
+            raise ValueError(f"{self._lanes} spatial lanes must divide the width {width}")
+        self._period = self.period_of(cfg=cfg, cycles=cycles)
         self._cycles = self.cycles_per_pixel(cfg=cfg, cycles=cycles)
         super().__init__({
             "i": In(stream.Signature(temporal_layout(cfg))),
@@ -473,40 +593,55 @@ class FoldedSpatialEnergy(wiring.Component):
         })
 
     @staticmethod
-    def cycles_per_pixel(*, cfg: Config, cycles: int = 0) -> int:
-        return combine_period(cfg, max(cycles, cfg.ns))
+    def period_of(*, cfg: Config, cycles: int = 0) -> int:
+        """Cycles per output of each filter lane."""
+        lanes = spatial_lanes(cfg, cycles)
+        return combine_period(cfg, max(cycles, cfg.ns) if lanes == 1 else cfg.ns)
+
+    @staticmethod
+    def cycles_per_pixel(*, cfg: Config, cycles: int = 0):
+        """The period over the lanes (an int, or a float where they do not divide)."""
+        lanes = spatial_lanes(cfg, cycles)
+        period = FoldedSpatialEnergy.period_of(cfg=cfg, cycles=cycles)
+        return period // lanes if period % lanes == 0 else period / lanes
 
     @staticmethod
     def multipliers_of(*, cfg: Config, cycles: int = 0) -> int:
         nsig = _signals(cfg)[1]
-        period = FoldedSpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=cycles)
-        return 2 * (nsig + nsig * len(cfg.fs) + combine_plan(cfg, period)[0])
+        period = FoldedSpatialEnergy.period_of(cfg=cfg, cycles=cycles)
+        lanes = spatial_lanes(cfg, cycles)
+        return 2 * lanes * (nsig + nsig * len(cfg.fs) + combine_plan(cfg, period)[0])
 
     @staticmethod
-    def memory_bits(*, cfg: Config, width: int) -> int:
+    def memory_bits(*, cfg: Config, width: int, cycles: int = 0) -> int:
         nsig = _signals(cfg)[1]
         per = nsig * (cfg.fx.temporal.width + cfg.fx.spatial_mid.width)
-        return cfg.ns * (width + 1) * per
+        lanes = spatial_lanes(cfg, cycles)
+        return (cfg.ns * width + lanes * LanedFilter.x_depth(cfg, lanes)) * per
 
     @property
-    def cycles(self) -> int:
+    def cycles(self):
         return self._cycles
 
     @property
     def multipliers(self) -> int:
-        return self.multipliers_of(cfg=self._cfg, cycles=self._cycles)
+        return 2 * self._lanes * (_signals(self._cfg)[1] * (1 + len(self._cfg.fs))
+                                  + combine_plan(self._cfg, self._period)[0])
 
     def elaborate(self, platform):
         m = Module()
         cfg, fx = self._cfg, self._cfg.fx
-        w, h, cyc = self._width, self._height, self._cycles
+        w, h, period, lanes = self._width, self._height, self._period, self._lanes
         F = len(cfg.ft_pos)
         nsig = _signals(cfg)[1]
         t_code, m_code = shape_of(fx.temporal), shape_of(fx.spatial_mid)
 
         def filt(axis, kind, code):
-            return FoldedFilter(cfg=cfg, axis=axis, kind=kind, code=code, width=w,
-                                height=h, period=cyc)
+            if lanes == 1:
+                return FoldedFilter(cfg=cfg, axis=axis, kind=kind, code=code, width=w,
+                                    height=h, period=period)
+            return LanedFilter(cfg=cfg, axis=axis, kind=kind, code=code, width=w, height=h,
+                               period=period, lanes=lanes)
 
         def gap(code):
             return gap_fifo(cfg, element_layout(data.ArrayLayout(code, nsig)))
@@ -532,8 +667,25 @@ class FoldedSpatialEnergy(wiring.Component):
         return m
 
 
-def spatial_stage(cfg: Config, cycles: int):
-    """The spatial stage class for ``cycles`` per pixel: :class:`FoldedSpatialEnergy`
-    (memory windows, one element a cycle) from ``cfg.ns`` cycles up, the parallel
-    :class:`~.spatial_energy.SpatialEnergy` (register windows) below."""
-    return FoldedSpatialEnergy if cycles >= cfg.ns else SpatialEnergy
+def spatial_lanes(cfg: Config, cycles: int) -> int:
+    """Filter lanes of the folded stage for ``cycles`` per pixel: 1 from ``ns`` up (and for
+    ``cycles = 0``, the stage's minimum), else enough lanes of one ``ns``-cycle (or
+    combiner-bound) period each."""
+    if cycles <= 0 or cycles >= cfg.ns:
+        return 1
+    return math.ceil(combine_period(cfg, cfg.ns) / max(cycles, 1))
+
+
+def spatial_stage(cfg: Config, cycles: int, form: str = "folded"):
+    """The spatial stage class: :class:`FoldedSpatialEnergy` (memory windows walked one
+    element a cycle, in lanes below ``ns`` cycles per pixel), or with ``form="parallel"``
+    the parallel :class:`~.spatial_energy.SpatialEnergy` (register windows, fewer than
+    ``ns`` cycles per pixel)."""
+    if form == "parallel":
+        if cycles >= cfg.ns:
+            raise ValueError(f"the parallel spatial stage is for fewer than ns = {cfg.ns} "
+                             f"cycles per pixel, not {cycles}")
+        return SpatialEnergy
+    if form != "folded":
+        raise ValueError(f"spatial form must be 'folded' or 'parallel', not {form!r}")
+    return FoldedSpatialEnergy

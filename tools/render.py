@@ -7,7 +7,7 @@ from pathlib import Path
 
 from .synthesis import DEVICES, utilisation
 
-__all__ = ['resource_rows', 'markdown', 'table', 'DEPTH_TEXT', 'RATE_TEXT', 'terms_text', 'sweep_markdown', 'sweep_plots']
+__all__ = ['resource_rows', 'markdown', 'builds_markdown', 'table', 'DEPTH_TEXT', 'RATE_TEXT', 'terms_text', 'sweep_markdown', 'sweep_plots']
 
 
 def _fmt(v, nd=1):
@@ -97,6 +97,7 @@ def markdown(rep: dict) -> str:
         L += ["", rep["rate_text"], ""]
     else:
         L += ["Not run (`--no-sim`).", ""]
+    L += builds_markdown(rep.get("builds", []))
     m = rep["memory"]
     L += ["## Memory", "",
           "| quantity | bytes | note |", "| --- | ---: | --- |",
@@ -116,6 +117,34 @@ def markdown(rep: dict) -> str:
           f"{rep['memory_measured']['fps']:.1f} fps: "
           f"{rep['memory_measured']['bandwidth'] / 1e6:.1f} MB/s.", ""]
     return "\n".join(L)
+
+
+def builds_markdown(builds: list[dict]) -> list[str]:
+    """The builds table: each named build at its target frame size."""
+    if not builds:
+        return []
+    L = ["## Builds", "",
+         "Each named build at its target's frame size; cycles per pixel simulated over "
+         "whole frames in the Verilator-only testbench (or, where `simulated` is false, "
+         "the schedule of the slowest stage); resources from per-stage Yosys synthesis "
+         "(estimates, no Vivado).", "",
+         "| build | frame | clock | cycles/pixel | how | fps (target) | Mpixel/s | LUT | FF | "
+         "DSP48E1 | RAMB36 | XC7Z045 LUT/FF/DSP/BRAM % | DDR MB/s (HP port %) | LUT depth |",
+         "| --- | --- | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | "
+         "---: | ---: |"]
+    for b in builds:
+        z = b["xc7z045_percent"]
+        how = (f"simulated, {b['frames_simulated']} frames" if b["simulated"]
+               else "schedule")
+        L.append(f"| {b['name']} | {b['width']}x{b['height']} | {b['clock_mhz']:g} MHz | "
+                 f"{b['cycles_per_pixel']:.2f} | {how} | **{b['fps']:.1f}** "
+                 f"({b['target_fps']:g}) | {b['fps'] * b['width'] * b['height'] / 1e6:.1f} | "
+                 f"{b['lut']:,} | {b['ff']:,} | {b['dsp']} | {b['ramb36']:g} | "
+                 f"{z['lut']:.1f} / {z['ff']:.1f} / {z['dsp']:.1f} / {z['ramb36']:.1f} | "
+                 f"{b['ddr_bytes_s'] / 1e6:.0f} ({100 * b['ddr_hp_port_fraction']:.0f}%) | "
+                 f"{b['lut_depth']} |")
+    L.append("")
+    return L
 
 
 def table(rep: dict) -> str:
@@ -144,6 +173,13 @@ def table(rep: dict) -> str:
             if "fast" in r:
                 t += f"; fast build native {r['fast']['fps']:.1f} fps (schedule)"
             lines.append(t)
+    for b in rep.get("builds", []):
+        z = b["xc7z045_percent"]
+        lines.append(f"build {b['name']:<8} {b['width']}x{b['height']} {b['clock_mhz']:g} MHz: "
+                     f"{b['cycles_per_pixel']:.2f} cycles/pixel "
+                     f"({'simulated' if b['simulated'] else 'schedule'}) -> {b['fps']:.1f} fps "
+                     f"(target {b['target_fps']:g}); XC7Z045 LUT/FF/DSP/BRAM "
+                     f"{z['lut']:.1f}/{z['ff']:.1f}/{z['dsp']:.1f}/{z['ramb36']:.1f} %")
     m = rep["memory"]
     lines.append(f"memory: forest {m['forest_used_bytes']:,.0f} B used / "
                  f"{m['forest_allocated_bytes']:,.0f} B allocated (paper 85 kB); frame store "

@@ -53,10 +53,10 @@ from . import render
 from .accuracy import accuracy, truncated_forest
 from .memory import memory
 from .netlist import core_netlist
-from .synthesis import DEVICES, SCRIPT, synthesize_core, yosys_version
+from .synthesis import DEVICES, SCRIPT, synthesize_core, utilisation, yosys_version
 from .throughput import frame_cycles, frame_rates, simulate, stage_cycles
 
-__all__ = ['DEFAULT_ROUTE', 'SWEEP', 'report', 'sweep', 'main']
+__all__ = ['DEFAULT_ROUTE', 'SWEEP', 'build_entry', 'report', 'sweep', 'main']
 
 
 #: Which synthesis route ``make report`` takes: the parts one by one, summed, because the
@@ -69,7 +69,7 @@ def report(*, out: Path, width: int = 320, height: int = 240,
            route: str = DEFAULT_ROUTE, stores=("ddr", "onchip"), sim: bool = True,
            sim_frames_n: int = 3, sim_store: str = "ddr", sim_size=None,
            timeout: float | None = None, cfg=None, forest=None, build=None, fast=None,
-           log=print) -> dict:
+           builds=(), log=print) -> dict:
     """Build, synthesise and simulate the core; write ``report.md`` and ``report.json``
     into ``out`` and return the report.  Default: the default configuration, the shipped
     forest, ``BUILDS["default"]`` (and ``BUILDS["fast"]`` for its rates).  The
@@ -145,9 +145,66 @@ def report(*, out: Path, width: int = 320, height: int = 240,
         "memory_measured": {"fps": model_fps,
                             "bandwidth": (rd + wr) * width * height * model_fps},
     }
+    rep["builds"] = [build_entry(cfg, forest, n, out=out, route=route, sim=sim,
+                                 frames=sim_frames_n, timeout=timeout, log=log)
+                     for n in builds]
     (out / "report.json").write_text(json.dumps(rep, indent=1, default=str) + "\n")
     (out / "report.md").write_text(render.markdown(rep))
     return rep
+
+
+#: A 64-bit AXI HP port of the Zynq at 150 MHz: the frame store's bandwidth is quoted as a
+#: fraction of it.
+HP_PORT_BYTES_S = 8 * 150e6
+
+
+def build_entry(cfg, forest, build, *, out: Path, route: str = DEFAULT_ROUTE,
+                sim: bool = True, frames: int = 3, timeout: float | None = None,
+                log=print) -> dict:
+    """One build (a :class:`~tauflow.rtl.pipeline.Build` or the name of one of
+    :data:`~tauflow.rtl.pipeline.BUILDS`) at its target's frame size:
+    resources (per-stage synthesis), cycles per pixel (simulated over ``frames`` whole
+    frames in the Verilator-only testbench, else the schedule, ``simulated`` false),
+    fps at the build's clock, latency, frame-store bandwidth and the LUT depth."""
+    from tauflow.rtl.ddr_history import DdrHistory
+    from tauflow.rtl.pipeline import BUILDS
+    b = BUILDS[build] if isinstance(build, str) else build
+    name = b.name
+    w, h = b.target.width, b.target.height
+    t0 = time.monotonic()
+    text = core_netlist(cfg, forest, b, w, h, cache=out / "netlist")
+    log(f"  RTLIL {name} {w}x{h}: {len(text):,} bytes ({time.monotonic() - t0:.0f} s)")
+    syn = synthesize_core(text, name=f"{b.name}-{cfg.name}-{b.frame_store}-{w}x{h}",
+                          cache=out / "synth", route=route, timeout=timeout, log=log)
+    res = syn["resources"]
+    z = utilisation(res, "XC7Z045")
+    schedule = max(stage_cycles(cfg, b, w, h).values())
+    entry = {"name": name, "width": w, "height": h, "stride": 1,
+             "clock_mhz": b.clock_mhz, "target_fps": b.target.fps, "budget": b.budget,
+             "frame_store": b.frame_store, "schedule_cycles_per_pixel": schedule,
+             "lut": res["LUT"], "ff": res["FF"], "dsp": res["DSP48E1"],
+             "ramb36": res["RAMB36"],
+             "xc7z045_percent": {"lut": z["LUT"], "ff": z["FF"], "dsp": z["DSP48E1"],
+                                 "ramb36": z["RAMB36"]},
+             "lut_depth": syn["lut_depth"], "deepest": syn["deepest"],
+             "parts": {k: {"resources": v["resources"], "lut_depth": v["lut_depth"]}
+                       for k, v in syn["parts"].items()}}
+    if sim:
+        s = simulate(cfg, forest, b, w, h, frames=frames, log=log)
+        cpf = sum(s["cycles_per_frame"]) / len(s["cycles_per_frame"])
+        entry.update(simulated=True, frames_simulated=frames,
+                     cycles_per_frame=s["cycles_per_frame"],
+                     cycles_per_pixel=cpf / (w * h), fps=b.clock_mhz * 1e6 / cpf,
+                     latency_cycles=s["latency_cycles"], sim_khz=s["sim_khz"])
+    else:
+        entry.update(simulated=False, cycles_per_pixel=schedule,
+                     fps=b.clock_mhz * 1e6 / (schedule * w * h))
+    rd, wr = DdrHistory.bytes_per_pixel(cfg)
+    bw = (rd + wr) * w * h * entry["fps"] if b.frame_store == "ddr" else 0.0
+    entry.update(ddr_bytes_s=bw, ddr_hp_port_fraction=bw / HP_PORT_BYTES_S,
+                 meets_target=entry["fps"] >= b.target.fps,
+                 within_80_percent=all(v <= 80.0 for v in entry["xc7z045_percent"].values()))
+    return entry
 
 
 def _write_full(out: Path, text: str) -> None:
@@ -246,6 +303,9 @@ def main(argv=None) -> int:
                    help="simulated core frame WxH (default the report's frame, 320x240; "
                         "other sizes give the 320x240 figures from the measured per-frame "
                         "fill, see frame_rates)")
+    p.add_argument("--builds", default="default,fast",
+                   help="named builds of the builds table, each at its target frame size "
+                        "(comma-separated; default default,fast; '' for none)")
     p.add_argument("--store", choices=["ddr", "onchip", "both"], default="both",
                    help="frame store(s) of the report's rows (default both)")
     p.add_argument("--images", type=int, help="sweep: first N Table 1 images only")
@@ -269,7 +329,8 @@ def main(argv=None) -> int:
             if a.sim_size:
                 sim_size = tuple(int(v) for v in a.sim_size.lower().split("x"))
             rep = report(out=out, route=a.synth, stores=stores, sim=not a.no_sim,
-                         sim_frames_n=a.frames, sim_size=sim_size, timeout=a.timeout)
+                         sim_frames_n=a.frames, sim_size=sim_size, timeout=a.timeout,
+                         builds=tuple(n for n in a.builds.split(",") if n))
             print(render.table(rep))
             print(f"{out}/report.md, report.json ({time.monotonic() - t0:.0f} s)")
     except (RuntimeError, ValueError, OSError) as e:

@@ -2,9 +2,9 @@
 # (This module builds stages only to read their schedules; they are never elaborated.)
 """Cycles per pixel, latency, multipliers and memory of each RTL stage: ``make stages``.
 
-``python -m tauflow.tools.stages`` prints, for the default build
-(sized for 320x240 at 30 fps at 150 MHz: at most 65 cycles per pixel) and for the fast
-build (640x480 at 60 fps at 200 MHz: at most 10.8), each stage's steady-state cycles per
+``python -m tauflow.tools.stages`` prints, for every named build at its target (frame
+size, rate and clock: :class:`~tauflow.rtl.pipeline.Build`, whose budget is the cycles per
+pixel the target allows), each stage's steady-state cycles per
 pixel (per-frame line-window fill and drain excluded; the stage docstrings give them),
 its latency in cycles where it is a constant, and its multipliers and memory bits.
 The numbers come from the stages' own schedule functions, which the tests check
@@ -36,7 +36,7 @@ def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
     fcyc, flat = forest_worst_case(cfg.max_depth, fw, fl)
     tg = TemporalGabor(cfg=cfg, width=width, height=height, mults=b.temporal_mults)
     ft = Features(cfg=cfg, cycles=b.feature_cycles)
-    sp = spatial_stage(cfg, b.spatial_cycles)
+    sp = spatial_stage(cfg, b.spatial_cycles, b.spatial_form)
     return [
         {"stage": "DoG", "setting": f"mults={b.dog_mults}",
          "cycles": DoG.cycles_per_pixel(cfg=cfg, mults=b.dog_mults),
@@ -49,7 +49,7 @@ def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
          "cycles": sp.cycles_per_pixel(cfg=cfg, cycles=b.spatial_cycles),
          "latency": "data-dependent (line windows)",
          "mults": sp.multipliers_of(cfg=cfg, cycles=b.spatial_cycles),
-         "bits": sp.memory_bits(cfg=cfg, width=width)},
+         "bits": sp.memory_bits(cfg=cfg, width=width, cycles=b.spatial_cycles)},
         {"stage": "features (log2)", "setting": f"cycles={b.feature_cycles}",
          "cycles": ft.cycles, "latency": str(ft.latency), "mults": 0,
          "bits": 5 * (1 << cfg.fx.log_mantissa) * cfg.fx.log_frac},
@@ -69,11 +69,12 @@ def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tauflow.tools.stages", description=__doc__)
     p.parse_args(argv)
-    for build, (width, height), budget in (("default", (320, 240), 65),
-                                           ("fast", (640, 480), 10.8)):
+    for build, b in BUILDS.items():
+        width, height, budget = b.target.width, b.target.height, b.budget
         rows = table(DEFAULT, width, height, build)
         worst = max(r["cycles"] for r in rows)
-        print(f"{build} build ({width}x{height}; budget {budget} cycles/pixel): "
+        print(f"{build} build ({width}x{height} at {b.target.fps:g} fps, {b.clock_mhz:g} MHz; "
+              f"budget {budget:.2f} cycles/pixel): "
               f"slowest stage {worst} cycles/pixel -> "
               f"{'meets' if worst <= budget else 'MISSES'} the budget")
         print(f"  {'stage':<34} {'setting':<12} {'cyc/px':>6} {'mults':>6} {'mem bits':>10}  latency")
