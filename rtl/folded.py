@@ -112,7 +112,7 @@ class FoldedFilter(wiring.Component):
 
     def __init__(self, *, cfg: Config, axis: str, kind: str, code, width: int,
                  height: int, period: int = 0, step: int = 1, phase: int = 0,
-                 depth: int = 0):
+                 depth: int = 0, share: bool = False):
         if axis not in ("x", "y") or kind not in ("gauss", "gabor"):
             raise ValueError(f"axis must be x or y and kind gauss or gabor, got {axis}, {kind}")
         if step < 1 or not 0 <= phase < step or (step > 1 and axis != "x") or phase >= width:
@@ -120,13 +120,16 @@ class FoldedFilter(wiring.Component):
                              "along x only, 0 <= phase < min(step, width)")
         self._step, self._phase = step, phase
         self._depth = max(depth, cfg.ns)
+        if share and kind != "gauss":
+            raise ValueError("only the Gauss filter shares its multipliers")
+        self._share = share
         if cfg.ns < 3:
             raise ValueError(f"ns must be at least 3, got {cfg.ns}")
         self._cfg, self._axis, self._kind = cfg, axis, kind
         self._code = Shape.cast(code)
         self._w, self._h = width, height
         self._nsig = _signals(cfg)[1]
-        period = max(period, cfg.ns)
+        period = max(period, cfg.ns + 1 if share else cfg.ns)
         if kind == "gabor":
             period = combine_period(cfg, period)
         self._period = period
@@ -311,9 +314,14 @@ class FoldedFilter(wiring.Component):
         k2 = Signal(range(r + 1), name="k2")
         pend = Signal(name="pend_dif")
         arr_l, arr_h = v1 & (kind1 == _L), v1 & (kind1 == _H)
-        dp.d.sync += [op2.eq(Mux(arr_l & (k1 == 1), _CENTRE,
+        share = self._share
+        # The centre's product: with the L1 arrival (Gabor: the pair difference slots are
+        # taken), or, shared Gauss, with its own arrival (every product on every other
+        # cycle, the free ones for the partner signal).
+        cen = v1 & (kind1 == _C) if share else arr_l & (k1 == 1)
+        dp.d.sync += [op2.eq(Mux(cen, _CENTRE,
                                  Mux(arr_h, _SUM, Mux(pend, _DIF, _NONE)))),
-                      k2.eq(Mux(arr_l & (k1 == 1), 0, Mux(arr_h, k1, k2))),
+                      k2.eq(Mux(cen, 0, Mux(arr_h, k1, k2))),
                       pend.eq(arr_h)]
         opnd2 = []
         for q in range(nsig):
@@ -327,7 +335,7 @@ class FoldedFilter(wiring.Component):
                 dp.d.sync += lo.eq(x[q])
             with dp.If(arr_h):
                 dp.d.sync += hi.eq(x[q])
-            dp.d.sync += o2.eq(Mux(arr_l & (k1 == 1), c_reg,
+            dp.d.sync += o2.eq(Mux(cen, x[q] if share else c_reg,
                                    Mux(arr_h, lo + x[q], lo - hi)))
             opnd2.append(o2)
 
@@ -338,8 +346,8 @@ class FoldedFilter(wiring.Component):
         coef2 = []
         for bi, (cs, cd) in enumerate(banks):
             c2 = Signal(signed(coef_w), name=f"coef{bi}")
-            k_next = Mux(arr_l & (k1 == 1), 0, Mux(arr_h, k1, k2))
-            sel_d = ~(arr_l & (k1 == 1)) & ~arr_h
+            k_next = Mux(cen, 0, Mux(arr_h, k1, k2))
+            sel_d = ~cen & ~arr_h
             with dp.Switch(k_next):
                 for kk in range(r + 1):
                     with dp.Case(kk):
@@ -357,10 +365,32 @@ class FoldedFilter(wiring.Component):
         op3 = delay(dp, op2, 1, name="op3")
         k3 = delay(dp, k2, 1, name="k3")
         last_op = _SUM if self._kind == "gauss" else _DIF
-        done4 = delay(dp, (op3 == last_op) & (k3 == r), 1, name="done4")
         meta4 = meta
         accs = {}
-        for q in range(nsig):
+        if share:
+            # Signal 2p + 1 one cycle behind signal 2p, on their shared multiplier.
+            op2d = delay(dp, op2, 1, name="op2d")
+            op3d = delay(dp, op2d, 1, name="op3d")
+            k3d = delay(dp, k2, 2, name="k3d")
+            coefd = delay(dp, coef2[0], 1, name="coef2d")
+            act2 = (op2 == _CENTRE) | (op2 == _SUM)
+            done4 = delay(dp, (op3d == _SUM) & (k3d == r), 1, name="done4")
+            for q in range(0, nsig, 2):
+                pair = q + 1 < nsig
+                p3 = Signal(acc_shape, name=f"p{q}_0")
+                if pair:
+                    o2d = delay(dp, opnd2[q + 1], 1, name=f"ad{q + 1}d")
+                    dp.d.sync += p3.eq(Mux(act2, opnd2[q], o2d) * Mux(act2, coef2[0], coefd))
+                else:
+                    dp.d.sync += p3.eq(opnd2[q] * coef2[0])
+                for qq, o in ((q, op3), (q + 1, op3d))[:2 if pair else 1]:
+                    a_s = Signal(acc_shape, name=f"acc{qq}_0")
+                    with dp.If((o == _CENTRE) | (o == _SUM)):
+                        dp.d.sync += a_s.eq(Mux(o == _CENTRE, 0, a_s) + p3)
+                    accs[qq, 0] = (a_s, None)
+        else:
+            done4 = delay(dp, (op3 == last_op) & (k3 == r), 1, name="done4")
+        for q in range(nsig) if not share else ():
             for bi in range(len(banks)):
                 p3 = Signal(acc_shape, name=f"p{q}_{bi}")
                 dp.d.sync += p3.eq(opnd2[q] * coef2[bi])
@@ -490,7 +520,7 @@ class LanedFilter(wiring.Component):
     """
 
     def __init__(self, *, cfg: Config, axis: str, kind: str, code, width: int, height: int,
-                 period: int, lanes: int):
+                 period: int, lanes: int, share: bool = False):
         if lanes < 1 or width % lanes:
             raise ValueError(f"lanes must divide the width: {width} x {height}, {lanes} lanes")
         self._axis, self._width, self._height = axis, width, height
@@ -499,7 +529,8 @@ class LanedFilter(wiring.Component):
                          width=width if axis == "x" else width // lanes, height=height,
                          period=period, step=lanes if axis == "x" else 1,
                          phase=j if axis == "x" else 0,
-                         depth=self.x_depth(cfg, lanes) if axis == "x" else 0)
+                         depth=self.x_depth(cfg, lanes) if axis == "x" else 0,
+                         share=share)
             for j in range(lanes)]
         sig = self._lanes[0].signature
         super().__init__({"i": sig.members["i"], "o": sig.members["o"]})
@@ -572,10 +603,12 @@ class FoldedSpatialEnergy(wiring.Component):
     a fork in front (the beat moves when both channels have it) and a join behind.
     Cycles per pixel (:meth:`cycles_per_pixel`): one filter's period (``ns`` at least; the
     Gabor combiners may ask a few more at small ``ns``) divided by the lanes; no
-    per-frame fill or drain.  Multipliers per lane and channel: ``n_sig`` (Gauss) +
-    ``n_sig * len(fs)`` (Gabor) + the combiners' squarers, ``n_sig = 2 len(ft_pos) - 1``.
-    Memory: ``ns * width`` elements of each line memory (split between the lanes), ``ns``
-    of each row memory (one per lane).
+    per-frame fill or drain.  In lanes every filter's period is ``ns + 1`` at least:
+    the Gauss filters then take two signals on each multiplier, one cycle apart
+    (``share``).  Multipliers per lane and channel: ``n_sig`` (Gauss; in lanes
+    ``ceil(n_sig / 2)``) + ``n_sig * len(fs)`` (Gabor) + the combiners' squarers, ``n_sig
+    = 2 len(ft_pos) - 1``.  Memory: ``ns * width`` elements of each line memory (split
+    between the lanes), ``ns`` of each row memory (:meth:`LanedFilter.x_depth` per lane).
 
     The interface is :class:`~.spatial_energy.SpatialEnergy`'s.
     """
@@ -586,6 +619,7 @@ class FoldedSpatialEnergy(wiring.Component):
         if width % self._lanes:
             raise ValueError(f"{self._lanes} spatial lanes must divide the width {width}")
         self._period = self.period_of(cfg=cfg, cycles=cycles)
+        self._cycles_asked = cycles
         self._cycles = self.cycles_per_pixel(cfg=cfg, cycles=cycles)
         super().__init__({
             "i": In(stream.Signature(temporal_layout(cfg))),
@@ -596,7 +630,7 @@ class FoldedSpatialEnergy(wiring.Component):
     def period_of(*, cfg: Config, cycles: int = 0) -> int:
         """Cycles per output of each filter lane."""
         lanes = spatial_lanes(cfg, cycles)
-        return combine_period(cfg, max(cycles, cfg.ns) if lanes == 1 else cfg.ns)
+        return combine_period(cfg, max(cycles, cfg.ns)) if lanes == 1 else _laned_period(cfg)
 
     @staticmethod
     def cycles_per_pixel(*, cfg: Config, cycles: int = 0):
@@ -610,7 +644,8 @@ class FoldedSpatialEnergy(wiring.Component):
         nsig = _signals(cfg)[1]
         period = FoldedSpatialEnergy.period_of(cfg=cfg, cycles=cycles)
         lanes = spatial_lanes(cfg, cycles)
-        return 2 * lanes * (nsig + nsig * len(cfg.fs) + combine_plan(cfg, period)[0])
+        gauss = nsig if lanes == 1 else (nsig + 1) // 2
+        return 2 * lanes * (gauss + nsig * len(cfg.fs) + combine_plan(cfg, period)[0])
 
     @staticmethod
     def memory_bits(*, cfg: Config, width: int, cycles: int = 0) -> int:
@@ -625,8 +660,7 @@ class FoldedSpatialEnergy(wiring.Component):
 
     @property
     def multipliers(self) -> int:
-        return 2 * self._lanes * (_signals(self._cfg)[1] * (1 + len(self._cfg.fs))
-                                  + combine_plan(self._cfg, self._period)[0])
+        return self.multipliers_of(cfg=self._cfg, cycles=self._cycles_asked)
 
     def elaborate(self, platform):
         m = Module()
@@ -641,7 +675,7 @@ class FoldedSpatialEnergy(wiring.Component):
                 return FoldedFilter(cfg=cfg, axis=axis, kind=kind, code=code, width=w,
                                     height=h, period=period)
             return LanedFilter(cfg=cfg, axis=axis, kind=kind, code=code, width=w, height=h,
-                               period=period, lanes=lanes)
+                               period=period, lanes=lanes, share=kind == "gauss")
 
         def gap(code):
             return gap_fifo(cfg, element_layout(data.ArrayLayout(code, nsig)))
@@ -673,7 +707,13 @@ def spatial_lanes(cfg: Config, cycles: int) -> int:
     combiner-bound) period each."""
     if cycles <= 0 or cycles >= cfg.ns:
         return 1
-    return math.ceil(combine_period(cfg, cfg.ns) / max(cycles, 1))
+    return math.ceil(_laned_period(cfg) / cycles)
+
+
+def _laned_period(cfg: Config) -> int:
+    """Each lane's period: ``ns + 1`` (the Gauss filters' two signals per multiplier) or
+    what the Gabor combiners need."""
+    return combine_period(cfg, cfg.ns + 1)
 
 
 def spatial_stage(cfg: Config, cycles: int, form: str = "folded"):
