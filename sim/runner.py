@@ -395,7 +395,8 @@ def build_core_exe(component, *, name: str, params: dict | None = None) -> Path:
     if "m_axi" in component.signature.members:
         args += ["-CFLAGS", "-DTB_DDR=1"]
     key = json.dumps({"params": params or {}, "args": args}, sort_keys=True, default=str)
-    digest = hashlib.sha256((text + key + tb.read_text()).encode()).hexdigest()[:10]
+    tb_text = tb.read_text() + (tb.parent / "stalls.h").read_text()
+    digest = hashlib.sha256((text + key + tb_text).encode()).hexdigest()[:10]
     bdir = BUILD / f"{name}-{digest}"
     exe = bdir / "obj" / "tb_core"
     with _locked(BUILD / f".{name}-{digest}.lock"):
@@ -416,9 +417,12 @@ def build_core_exe(component, *, name: str, params: dict | None = None) -> Path:
 
 
 def run_core_exe(exe: Path, frames: np.ndarray, n_out: int, *, seed: int | None = None,
-                 run_name: str = "run") -> CoreRun:
+                 stall=None, run_name: str = "run") -> CoreRun:
     """Stream uint8 ``frames`` ``(n, H, W)`` through the testbench ``exe``; fails unless
-    exactly ``n_out`` result beats come out."""
+    exactly ``n_out`` result beats come out.  With a ``seed``, ``s_axis``, ``m_axis``
+    and the memory model's channels stall by ``stall`` (a
+    :class:`~tauflow.sim.stalls.Pattern` or its spec string; default the testbench's
+    ``random:p=0.25``); without one, nothing stalls."""
     frames = np.ascontiguousarray(frames, dtype=np.uint8)
     n, h, w = frames.shape
     rdir = exe.parent.parent / f"run-{_slug(run_name)}"
@@ -427,6 +431,10 @@ def run_core_exe(exe: Path, frames: np.ndarray, n_out: int, *, seed: int | None 
     cmd = [str(exe), "pixels.u8", str(w), str(h), str(n), "results.bin", str(n_out)]
     if seed is not None:
         cmd.append(str(seed))
+        if stall is not None:
+            cmd.append(str(stall))
+    elif stall is not None:
+        raise ValueError("a stall pattern needs a seed")
     p = subprocess.run(cmd, cwd=rdir, capture_output=True, text=True)
     if p.returncode != 0:
         raise SimulationFailed(f"{exe} failed ({p.returncode}): {p.stderr.strip() or p.stdout.strip()}")

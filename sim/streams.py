@@ -1,4 +1,5 @@
-"""cocotb side: clock and reset, payload packing, stream source and sink with stalls.
+"""cocotb side: clock and reset, payload packing, stream source and sink with stalls
+(the patterns of :mod:`tauflow.sim.stalls`).
 
 Payloads are packed and unpacked from the Amaranth layouts of ``rtl/layouts.py``
 (:class:`~tauflow.sim.payload.Codec`); a beat is a nested ``dict`` (struct fields) /
@@ -15,7 +16,6 @@ the clock's period, so the source's and the sink's cycle numbers compare directl
 
 from __future__ import annotations
 
-import random
 from collections import deque
 
 import cocotb
@@ -24,65 +24,51 @@ from cocotb.triggers import ClockCycles, FallingEdge, RisingEdge
 from cocotb.utils import get_sim_time
 
 from .payload import Codec
+from .stalls import STALLS, Pattern, pattern
 
 __all__ = ["Codec", "Stall", "StreamSource", "StreamSink", "clock_reset", "STALLS"]
 
-#: Names of the standard stall patterns (:meth:`Stall.named`), for test parameters.
-STALLS = ("none", "periodic", "random")
-
 
 class Stall:
-    """An endless pattern of cycles: ``True`` lets a beat go (source: a new beat may
-    start; sink: ``ready`` high), ``False`` stalls."""
+    """A stall pattern (:class:`~tauflow.sim.stalls.Pattern`) with its seed: iterating
+    gives the endless decisions, ``True`` lets a beat go (source: a new beat may start;
+    sink: ``ready`` high), ``False`` stalls."""
 
-    def __init__(self, fn, name: str):
-        self._fn = fn
-        self.name = name
+    def __init__(self, pattern: Pattern, seed: int = 0):
+        self.pattern, self.seed = pattern, seed
 
     def __iter__(self):
-        return self._fn()
+        return self.pattern.decisions(self.seed)
+
+    @property
+    def name(self) -> str:
+        return self.pattern.spec
 
     def __repr__(self):
-        return f"Stall({self.name})"
+        return f"Stall({self.pattern.spec}, seed={self.seed})"
 
     @classmethod
     def none(cls) -> "Stall":
-        def gen():
-            while True:
-                yield True
-        return cls(gen, "none")
+        return cls(pattern("none"))
 
     @classmethod
     def periodic(cls, go: int = 3, stall: int = 2) -> "Stall":
         """``go`` cycles on, then ``stall`` cycles off, repeated."""
-        def gen():
-            while True:
-                yield from [True] * go
-                yield from [False] * stall
-        return cls(gen, f"periodic({go},{stall})")
+        return cls(pattern("periodic", go=go, stall=stall))
 
     @classmethod
     def random(cls, p_stall: float = 0.3, seed: int = 0, *, burst: int = 1) -> "Stall":
-        """Stall a fraction ``p_stall`` of the cycles, seeded (reproducible).  ``burst``
-        1: each cycle on its own; more: alternating runs, stall runs of 1 .. 2 burst
-        cycles (mean ``burst``), go runs long enough for the fraction."""
-        def gen():
-            rng = random.Random(seed)
-            if burst <= 1:
-                while True:
-                    yield rng.random() >= p_stall
-            go_mean = burst * (1 - p_stall) / p_stall
-            while True:
-                yield from [True] * rng.randint(1, max(1, round(2 * go_mean)))
-                yield from [False] * rng.randint(1, 2 * burst)
-        return cls(gen, f"random({p_stall},{seed},{burst})")
+        """Stall a fraction ``p_stall`` of the cycles, seeded; ``burst`` more than 1:
+        stall runs of mean ``burst`` cycles (the ``random`` kind of
+        :mod:`~tauflow.sim.stalls`)."""
+        return cls(pattern("random", p=p_stall, burst=burst), seed)
 
     @classmethod
     def named(cls, name: str, seed: int = 0, *, phase: int = 0, scale: int = 1) -> "Stall":
-        """The standard patterns of :data:`STALLS`; ``phase`` (and ``seed``) tell the
-        input's pattern from the output's.  ``scale`` stretches the stalls: a stage that
-        takes ``n`` cycles per beat hides stalls shorter than ``n``, so test it with
-        ``scale`` about ``n``."""
+        """The standard patterns of :data:`STALLS`: ``periodic`` 3 on / 2 off, ``random``
+        p = 0.3; ``phase`` (and ``seed``) tell the input's pattern from the output's.
+        ``scale`` stretches the stalls: a stage that takes ``n`` cycles per beat hides
+        stalls shorter than ``n``, so test it with ``scale`` about ``n``."""
         if name == "none":
             return cls.none()
         if name == "periodic":

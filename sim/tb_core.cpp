@@ -1,33 +1,36 @@
 // Verilator-only testbench of the whole core (no cocotb: about 20x faster, for long
 // regressions at 320x240 and for the throughput figures of `make report`).
 //
-// tb_core <pixels.u8> <width> <height> <frames> <results.bin> <n_out> [stall_seed]
+// tb_core <pixels.u8> <width> <height> <frames> <results.bin> <n_out> [stall_seed [pattern]]
 //
 // Streams <frames> camera frames of <width> x <height> uint8 pixels (raster order) into
 // s_axis (tuser on each frame's first pixel, tlast at each line's end) and collects
 // <n_out> result beats from m_axis into <results.bin>: per beat the 64-bit tdata
 // (little endian) and one byte tuser | tlast << 1.  AXI4-Lite is held idle.  With a
-// stall seed, s_axis tvalid and m_axis tready drop with probability 1/4 each cycle
-// (seeded); without one, the video is offered every cycle and results taken every cycle.
+// stall seed, s_axis and m_axis follow the stall pattern (sim/stalls.h, the vocabulary
+// of tauflow.sim.stalls; default "random:p=0.25": a quarter of the cycles stall), seeded
+// with stall_seed (s_axis: a new pixel is offered only on a go cycle, tvalid then held
+// until taken) and stall_seed + 1 (m_axis tready); without one, the video is offered
+// every cycle and results taken every cycle.
 // After the last beat it runs 1000 more cycles and fails if anything else comes out.
 // Prints one line of "key=value" figures: cycles, the cycle of every input and output
 // frame start, the first output's latency.
 //
 // Built with -DTB_DDR=1 (runner.build_core_exe does so when the core has the m_axi port,
-// frame_store="ddr"), an AXI4 memory model answers m_axi (AxiMem below; its own seeded
-// stalls with the stall seed).  It fails the run on an AXI protocol error of the core or
-// when transactions are still outstanding at the end, and adds the figures mem_rd /
-// mem_wr (read / write bursts completed) and mem_lo / mem_hi (the byte range
-// [mem_lo, mem_hi) the bursts covered).
+// frame_store="ddr"), an AXI4 memory model answers m_axi (AxiMem below; with a stall
+// seed, its channels follow the same pattern).  It fails the run on an AXI protocol
+// error of the core or when transactions are still outstanding at the end, and adds the
+// figures mem_rd / mem_wr (read / write bursts completed) and mem_lo / mem_hi (the byte
+// range [mem_lo, mem_hi) the bursts covered).
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <memory>
-#include <random>
 #include <string>
 #include <vector>
 
 #include "Vtop.h"
+#include "stalls.h"
 #include "verilated.h"
 
 #ifdef TB_DDR
@@ -43,9 +46,10 @@
 // array when it is first presented.  Protocol errors of the master (a burst type other
 // than INCR, a size wider than the bus, a burst crossing 4 KB, wlast not on the last
 // beat, valid dropped or payload changed before ready) fail the run.  With a stall seed:
-// awready, wready and arready drop with probability 1/4 each cycle, bvalid and rvalid
-// are held back with probability 1/4 each cycle (never withdrawn once shown), and each
-// read burst waits 0..16 extra cycles, each write response 0..8 (own generator, seeded).
+// awready, wready and arready drop and bvalid and rvalid are held back (never withdrawn
+// once shown) on the stall cycles of the pattern (seeds stall_seed + 2 .. + 6, one per
+// channel), and unless the pattern is "none" each read burst waits 0..16 extra cycles,
+// each write response 0..8 (SplitMix64 seeded with stall_seed + 7).
 #include <deque>
 
 #ifndef TB_DDR_MAX_BYTES
@@ -91,7 +95,10 @@ class AxiMem {
   public:
     static constexpr int BUS = static_cast<int>(sizeof(Vtop::m_axi___05Fwdata));  // bytes
 
-    AxiMem(Vtop *top, bool stall, unsigned seed) : top_(top), stall_(stall), rng_(seed) {}
+    AxiMem(Vtop *top, const std::string &pattern, uint64_t seed)
+        : top_(top), stall_(tauflow::Stall(pattern, seed).stalls()), rng_(seed + 5),
+          go_{{pattern, seed}, {pattern, seed + 1}, {pattern, seed + 2}, {pattern, seed + 3},
+              {pattern, seed + 4}} {}
 
     // Outputs held during reset.
     void idle() {
@@ -102,16 +109,18 @@ class AxiMem {
     // Drive the slave outputs for this cycle (after the falling edge; they do not look
     // at the master's valids).
     void drive(long cycle) {
-        AXI(awready) = aw_.size() < 16 && !coin();
-        AXI(wready) = w_.size() < 1024 && !coin();
-        AXI(arready) = ar_.size() < 16 && !coin();
-        if (!b_shown_ && !b_.empty() && b_.front().due <= cycle && !coin()) {
+        bool go[5];
+        for (int k = 0; k < 5; ++k) go[k] = go_[k].next();   // aw, w, b, ar, r
+        AXI(awready) = aw_.size() < 16 && go[0];
+        AXI(wready) = w_.size() < 1024 && go[1];
+        AXI(arready) = ar_.size() < 16 && go[3];
+        if (!b_shown_ && !b_.empty() && b_.front().due <= cycle && go[2]) {
             AXI(bid) = b_.front().id;
             AXI(bresp) = 0;  // OKAY
             b_shown_ = true;
         }
         AXI(bvalid) = b_shown_;
-        if (!r_shown_ && !ar_.empty() && ar_.front().due <= cycle && !coin()) {
+        if (!r_shown_ && !ar_.empty() && ar_.front().due <= cycle && go[4]) {
             const Burst &a = ar_.front();
             uint8_t beat[BUS > 0 ? BUS : 1] = {};
             int lo, hi;
@@ -152,7 +161,7 @@ class AxiMem {
         }
         if (AXI(arvalid) && AXI(arready)) {
             Burst b = burst(AXI(araddr), AXI(arlen), AXI(arsize), AXI(arburst), AXI(arid), "AR");
-            b.due = cycle + 1 + (stall_ ? lat_(rng_) : 0);
+            b.due = cycle + 1 + (stall_ ? rng_.below(17) : 0);
             ar_.push_back(b);
             note(b);
         }
@@ -181,7 +190,7 @@ class AxiMem {
                                 : "wlast before the last beat of a write burst");
             w_.pop_front();
             if (end) {
-                b_.push_back({0, 0, 0, 0, a.id, cycle + 1 + (stall_ ? blat_(rng_) : 0)});
+                b_.push_back({0, 0, 0, 0, a.id, cycle + 1 + (stall_ ? rng_.below(9) : 0)});
                 aw_.pop_front();
                 w_beat_ = 0;
             } else {
@@ -211,8 +220,6 @@ class AxiMem {
         bool strb[BUS];
         bool last;
     };
-
-    bool coin() { return stall_ && coin_(rng_) == 0; }
 
     Burst burst(uint64_t addr, int len, int size, int type, uint32_t id, const char *ch) {
         Burst b{addr, len, size, type, id, 0};
@@ -318,8 +325,8 @@ class AxiMem {
 
     Vtop *top_;
     bool stall_;
-    std::mt19937 rng_;
-    std::uniform_int_distribution<int> coin_{0, 3}, lat_{0, 16}, blat_{0, 8};
+    tauflow::SplitMix64 rng_;     // read and write response latencies
+    tauflow::Stall go_[5];        // aw, w, b, ar, r
     std::vector<uint8_t> mem_;
     std::deque<Burst> aw_, ar_, b_;
     std::deque<WBeat> w_;
@@ -335,14 +342,23 @@ class AxiMem {
 
 int main(int argc, char **argv) {
     if (argc < 7) {
-        std::fprintf(stderr, "usage: tb_core pixels.u8 width height frames results.bin n_out [seed]\n");
+        std::fprintf(stderr, "usage: tb_core pixels.u8 width height frames results.bin n_out "
+                             "[seed [pattern]]\n");
         return 2;
     }
     const std::string in_path = argv[1], out_path = argv[5];
     const long w = std::atol(argv[2]), h = std::atol(argv[3]), n = std::atol(argv[4]);
     const long n_out = std::atol(argv[6]);
-    const bool stall = argc > 7;
-    std::mt19937 rng(stall ? std::atoi(argv[7]) : 0);
+    const uint64_t seed = argc > 7 ? std::strtoull(argv[7], nullptr, 10) : 0;
+    const std::string pattern = argc > 8 ? argv[8] : argc > 7 ? "random:p=0.25" : "none";
+    std::unique_ptr<tauflow::Stall> go_in, go_out;
+    try {
+        go_in.reset(new tauflow::Stall(pattern, seed));
+        go_out.reset(new tauflow::Stall(pattern, seed + 1));
+    } catch (const std::invalid_argument &e) {
+        std::fprintf(stderr, "tb_core: %s\n", e.what());
+        return 2;
+    }
 
     std::vector<uint8_t> px(static_cast<size_t>(w * h * n));
     FILE *f = std::fopen(in_path.c_str(), "rb");
@@ -364,8 +380,7 @@ int main(int argc, char **argv) {
     top->s_axis___05Ftvalid = 0;
     top->m_axis___05Ftready = 0;
 #ifdef TB_DDR
-    const unsigned mem_seed = static_cast<unsigned>(stall ? std::atoi(argv[7]) : 0);
-    AxiMem axi(top.get(), stall, mem_seed * 2654435761u + 1u);
+    AxiMem axi(top.get(), pattern, seed + 2);
     axi.idle();
 #endif
     top->rst = 1;
@@ -383,11 +398,13 @@ int main(int argc, char **argv) {
     long cycle = 0, next = 0, extra = 0, after = -1;
     const long total = w * h * n;
     const long limit = 2000 + 400 * total;
-    std::uniform_int_distribution<int> coin(0, 3);
+    bool offer = false;
     while (true) {
         top->clk = 0;
         top->eval();
-        bool offer = next < total && !(stall && coin(rng) == 0);
+        // A new pixel is offered on a go cycle of the pattern, then held until taken.
+        const bool go = go_in->next();
+        if (!offer && next < total && go) offer = true;
         top->s_axis___05Ftvalid = offer;
         if (offer) {
             long x = next % w, y = (next / w) % h;
@@ -395,7 +412,7 @@ int main(int argc, char **argv) {
             top->s_axis___05Ftuser = (x == 0 && y == 0);
             top->s_axis___05Ftlast = (x == w - 1);
         }
-        top->m_axis___05Ftready = !(stall && coin(rng) == 0);
+        top->m_axis___05Ftready = go_out->next();
 #ifdef TB_DDR
         axi.drive(cycle);
 #endif
@@ -422,7 +439,10 @@ int main(int argc, char **argv) {
         }
         top->clk = 1;
         top->eval();
-        if (in_x) ++next;
+        if (in_x) {
+            ++next;
+            offer = false;
+        }
         ++cycle;
         if (after < 0 && static_cast<long>(data.size()) == n_out) after = cycle;
         if (after >= 0 && cycle - after > 1000) break;

@@ -26,6 +26,7 @@ from cocotbext.axi import AxiLiteBus, AxiLiteMaster, AxiResp
 
 from tauflow.rtl.axi_lite import Reg
 from tauflow.sim.runner import load_data
+from tauflow.sim.stalls import pattern
 from tauflow.sim.streams import clock_reset
 
 WORD = 4
@@ -34,9 +35,9 @@ warnings.filterwarnings("error", module=r"tauflow\.")
 
 
 def _pauses(seed: int, p: float = 0.4):
-    rng = random.Random(seed)
-    while True:
-        yield rng.random() < p
+    """cocotbext-axi pause generator (``True``: pause): :mod:`tauflow.sim.stalls`'
+    ``random`` pattern, a fraction ``p`` of the cycles paused."""
+    return (not go for go in pattern("random", p=p).decisions(seed))
 
 
 class TB:

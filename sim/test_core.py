@@ -21,8 +21,6 @@ of the traffic while streaming).
 
 from __future__ import annotations
 
-import itertools
-import random
 import warnings
 
 import cocotb
@@ -31,27 +29,22 @@ from cocotbext.axi import (AxiBus, AxiLiteBus, AxiLiteMaster, AxiRam, AxiStreamB
                            AxiStreamFrame, AxiStreamSink, AxiStreamSource)
 
 from tauflow.sim.runner import load_data, save_result
+from tauflow.sim.stalls import pattern
 from tauflow.sim.streams import clock_reset
 
 warnings.filterwarnings("error", module=r"tauflow\.")
 
 
-def pauses(kind: str, seed: int):
-    """Pause generator: ``periodic`` 3 on / 2 off, ``random`` seeded p = 0.3, ``long``
-    (result sink only; the others random) runs of 2000 to 6000 paused cycles between
-    runs of 200 to 1000 ready ones."""
-    if kind == "periodic":
-        return itertools.cycle([False, False, False, True, True])
-    if kind == "long":
-        rng = random.Random(seed)
+#: The pause patterns (:mod:`tauflow.sim.stalls`): ``periodic`` 3 on / 2 off, ``random``
+#: p = 0.3, ``long`` (result sink only; the others random) runs of 200 to 1000 ready
+#: cycles between runs of 2000 to 6000 paused ones.
+PAUSES = {"periodic": pattern("periodic", go=3, stall=2), "random": pattern("random", p=0.3),
+          "long": pattern("long", go_min=200, go_max=1000, stall_min=2000, stall_max=6000)}
 
-        def gen():
-            while True:
-                yield from [True] * rng.randint(2000, 6000)
-                yield from [False] * rng.randint(200, 1000)
-        return gen()
-    rng = random.Random(seed)
-    return (rng.random() < 0.3 for _ in itertools.count())
+
+def pauses(kind: str, seed: int):
+    """cocotbext-axi pause generator (``True``: pause) of the pattern ``kind``."""
+    return (not go for go in PAUSES[kind].decisions(seed))
 
 
 class TB:

@@ -5,8 +5,6 @@
 
 from __future__ import annotations
 
-import random
-
 import numpy as np
 from amaranth.sim import Simulator
 
@@ -14,23 +12,16 @@ from conftest import record_beats
 
 __all__ = ["STALLS", "stall_fn", "frame_beats", "plain", "as_columns", "run_stream"]
 
-from tauflow.sim.streams import STALLS  # the three handshake patterns of every data test
+from tauflow.sim.stalls import STALLS, pattern  # the three handshake patterns of every data test
 
 
 def stall_fn(kind: str, seed: int, period: int = 3):
-    """``f() -> bool``: stall this cycle?  ``periodic``: one cycle in ``period``;
-    ``random``: seeded, probability 1/3."""
-    if kind == "none":
-        return lambda: False
-    if kind == "periodic":
-        k = [0]
-
-        def f():
-            k[0] += 1
-            return k[0] % period == 0
-        return f
-    rng = random.Random(seed)
-    return lambda: rng.random() < 1 / 3
+    """``f() -> bool``: stall this cycle?  The patterns of :mod:`tauflow.sim.stalls`:
+    ``periodic`` one cycle in ``period``, ``random`` seeded, probability 1/3."""
+    p = {"none": pattern("none"), "periodic": pattern("periodic", go=period - 1, stall=1),
+         "random": pattern("random", p=1 / 3)}[kind]
+    go = p.decisions(seed)
+    return lambda: not next(go)
 
 
 def frame_beats(frames: dict, shape: tuple[int, int], n_frames: int) -> list[dict]:
