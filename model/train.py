@@ -12,6 +12,8 @@ the ``i``-th child of ``SeedSequence(seed)``, whatever the number of workers.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from . import energy
@@ -20,7 +22,7 @@ from .data import training_images
 from .forest import Forest
 from .sequences import _coeffs, sample, to_uint8
 
-__all__ = ["training_set", "train_forest", "patch_features"]
+__all__ = ["training_set", "train_forest", "small_forest", "patch_features"]
 
 _CHUNK = 50  # sequences per work unit
 
@@ -234,3 +236,13 @@ def train_forest(cfg: Config, seed: int = 0, jobs: int = -1, progress: bool = Tr
     X, y, names = cached_training_set(cfg, seed, jobs, progress)
     forest, _ = fit(X, y, cfg, seed, jobs, {"training_images": names})
     return forest
+
+
+@functools.lru_cache(maxsize=None)
+def small_forest() -> Forest:
+    """The forest of the small configuration trained at speeds up to 2 pixels/frame
+    (``small_config(train_speed=2.0)``, seed 0, one job; its training set cached under
+    ``build/cache``), once per process: the forest of the RTL tests and the core's
+    formal proofs (``forest.config`` is its configuration)."""
+    from .config import small_config
+    return train_forest(small_config(train_speed=2.0), seed=0, jobs=1, progress=False)

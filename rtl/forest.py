@@ -15,7 +15,7 @@ from .arith import round_shift, saturate, sum_shape
 from .layouts import flow_layout, forest_in_layout, framed, shape_of
 from .tree_engine import TreeEngine, node_depth
 
-__all__ = ["Forest", "forest_cycles", "forest_worst_case", "shift_add"]
+__all__ = ["Forest", "forest_worst_case", "shift_add"]
 
 
 def shift_add(value, terms):
@@ -36,54 +36,6 @@ def _adder_tree(values):
         level = [level[k] + level[k + 1] if k + 1 < len(level) else level[k]
                  for k in range(0, len(level), 2)]
     return level[0]
-
-
-def _walk_cycles(depth_x, depth_y, walkers: int):
-    """Cycles a lane walks for each pixel: ``2 (dx + 1) + 2 (dy + 1)`` (one walker) or
-    ``2 (max(dx, dy) + 1)`` (two), ``dx``, ``dy`` the slowest tree's split nodes."""
-    import numpy as np
-    dx = np.max(np.asarray(depth_x), axis=0)
-    dy = np.max(np.asarray(depth_y), axis=0)
-    if walkers == 1:
-        return 2 * (dx + 1) + 2 * (dy + 1)
-    return 2 * (np.maximum(dx, dy) + 1)
-
-
-def forest_cycles(depth_x, depth_y, walkers: int = 1, lanes: int = 1):
-    """Cycles the stage spends on each pixel and its latency, without stalls, given the
-    split nodes each tree visits for the pixels' x and y features (arrays ``(n_trees,
-    n)``, as ``QuantForest.traverse`` returns): ``(interval, latency)``, each ``(n,)``.
-
-    ``interval[k]``: cycles from the input transfer of pixel ``k`` to that of pixel
-    ``k + 1`` (the last one: to the transfer a further pixel would get); ``latency[k]``:
-    from the input transfer of pixel ``k`` to its output transfer.  The schedule of
-    :class:`Forest`: pixel ``k`` goes to lane ``k mod lanes`` and walks there for ``T``
-    cycles (one walker per pixel: ``T = Tx + Ty``, ``Tx = 2 (max over trees of
-    depth_x + 1)``, ``Ty`` likewise; two: ``T = 2 (max over trees and channels + 1)``).
-    The lane holds the sums ``T`` cycles after the transfer, or as soon as its result
-    register has passed on the lane's previous pixel; it takes its next pixel one cycle
-    later.  Results leave in input order, one per cycle at most, through one output
-    register.  With one lane: interval ``T + 1``, latency ``T + 2``.
-    """
-    import numpy as np
-    t = _walk_cycles(depth_x, depth_y, walkers)
-    n = len(t)
-    accept = np.zeros(n + 1, np.int64)    # input transfer (n: a further pixel)
-    done = np.zeros(n, np.int64)          # cycle the lane loads its result register
-    take = np.zeros(n, np.int64)          # cycle the output register loads the result
-    for k in range(n + 1):
-        a = 0 if k == 0 else accept[k - 1] + 1
-        if k >= lanes:
-            a = max(a, done[k - lanes] + 1)
-        accept[k] = a
-        if k == n:
-            break
-        e = a + int(t[k])
-        if k >= lanes:
-            e = max(e, take[k - lanes])
-        done[k] = e
-        take[k] = e + 1 if k == 0 else max(e + 1, take[k - 1] + 1)
-    return np.diff(accept), take + 1 - accept[:n]
 
 
 def forest_worst_case(max_depth: int, walkers: int = 1, lanes: int = 1):
@@ -123,11 +75,11 @@ class Forest(wiring.Component):
     x, y features; a lane walks ``T = 2 (dx + 1) + 2 (dy + 1)`` cycles with one walker,
     ``2 (max(dx, dy) + 1)`` with two): with one lane a pixel is accepted when the stage
     is idle, the next one ``T + 1`` cycles later, and its output is valid ``T + 2`` cycles
-    after the input transfer when ``o`` does not stall; :func:`forest_cycles` gives the
-    exact schedule for any number of lanes.  Worst case (``dx = dy = max_depth``):
-    ``(T + 1) / lanes`` cycles per pixel, latency ``T + 2``
-    (:func:`forest_worst_case`): for the default depth 11, one walker and one lane 49
-    and 50, two walkers 25 and 26, two walkers and three lanes 8.33 and 26.
+    after the input transfer when ``o`` does not stall; the tests' ``forest_cycles``
+    (``tests/helpers.py``) gives the exact schedule for any number of lanes.  Worst
+    case (``dx = dy = max_depth``): ``(T + 1) / lanes`` cycles per pixel, latency
+    ``T + 2`` (:func:`forest_worst_case`): for the default depth 11, one walker and
+    one lane 49 and 50, two walkers 25 and 26, two walkers and three lanes 8.33 and 26.
 
     Parameters
     ----------

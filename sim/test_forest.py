@@ -3,7 +3,7 @@
 Test data (:func:`tauflow.sim.runner.load_data`): ``config`` (``Config.describe()``),
 ``feat_x``, ``feat_y`` ``(n, n_inputs)`` feature codes, ``ok_x``, ``ok_y`` ``(n,)``; the
 expected ``vx``, ``vy`` and the stage's exact ``interval`` and ``latency`` per sample
-(:func:`tauflow.rtl.forest.forest_cycles`); ``stall_in``, ``stall_out``, ``seed``,
+(``forest_cycles`` of ``tests/helpers.py``); ``stall_in``, ``stall_out``, ``seed``,
 ``stall_scale`` (:meth:`~tauflow.sim.streams.Stall.named`).
 ``forest_rewrite`` also takes ``wr_tree``, ``wr_words`` (the new tree's node words) and
 ``vx2``, ``vy2``, ``interval2``, ``latency2`` (expected with the new tree).

@@ -22,10 +22,10 @@ from tauflow.model.fixed import FixedModel
 from tauflow.rtl import core as core_mod
 from tauflow.rtl.core import ID, Core, out_layout, registers
 from tauflow.sim import runner
-from tauflow.sim.streams import STALLS
+from tauflow.sim.stalls import STALLS
 
 from conftest import record_beats, record_count
-from test_rtl_pipeline import QUICK, expected, frames_of, small_forest
+from helpers import QUICK, expected_results, frames_of, mend, small_forest
 
 
 def pack(cfg, debug: bool, want: dict) -> np.ndarray:
@@ -74,7 +74,8 @@ def run_core(cfg, forest, frames, build, *, pause="none", seed=1, writes=(), deb
                       run_name=None)
     import json
     res = json.loads((rdir / "result.json").read_text())
-    want, _ = expected(threshold_cfg or cfg, forest, fixed.downsample(frames, f), build.debug)
+    want, _ = expected_results(threshold_cfg or cfg, forest, fixed.downsample(frames, f),
+                               build.debug)
     return res, want, (h, w), off
 
 
@@ -145,7 +146,7 @@ def test_core_translation_threshold():
     res, want, shape, _ = run_core(cfg, forest, frames, QUICK, pause="random", seed=5,
                                    writes=writes, threshold_cfg=cfg2)
     check(cfg, QUICK, res, want, shape, len(frames))
-    base, _ = expected(cfg, forest, frames, False)
+    base, _ = expected_results(cfg, forest, frames, False)
     assert not np.array_equal(base["ttc"], want["ttc"]), "threshold change changed nothing"
 
 
@@ -181,7 +182,7 @@ def test_core_verilator_testbench(seed):
     exe = core_exe(cfg, forest, build, 40, 32, "core-exe-small-quick")
     n = len(frames)
     res = runner.run_core_exe(exe, frames, n * 40 * 32, seed=seed, run_name=f"s{seed}")
-    want, _ = expected(cfg, forest, frames, True)
+    want, _ = expected_results(cfg, forest, frames, True)
     check(cfg, build, {"beats": [f"{int(v):x}" for v in res.tdata],
                        "tuser": res.tuser.astype(int).tolist(),
                        "tlast": res.tlast.astype(int).tolist()}, want, (32, 40), n)
@@ -202,7 +203,7 @@ def test_core_verilator_testbench_ddr(seed):
     exe = core_exe(cfg, forest, build, w, h, "core-exe-small-quick-ddr")
     n = len(frames)
     res = runner.run_core_exe(exe, frames, n * h * w, seed=seed, run_name=f"s{seed}")
-    want, _ = expected(cfg, forest, frames, True)
+    want, _ = expected_results(cfg, forest, frames, True)
     check(cfg, build, {"beats": [f"{int(v):x}" for v in res.tdata],
                        "tuser": res.tuser.astype(int).tolist(),
                        "tlast": res.tlast.astype(int).tolist()}, want, (h, w), n)
@@ -221,7 +222,6 @@ def test_core_malformed_frames():
     begun, the status flags and counters, results invalid while the window holds a
     malformed frame (otherwise equal to the model's on the mended frames), and exact
     again from the first whole well-formed window on."""
-    from test_rtl_framer import mend
     cfg, forest = small_forest()
     h, w = 32, 40
     src = frames_of("looming", cfg, cfg.nt + 8, h, w)
@@ -326,7 +326,7 @@ def test_core_threshold_changes_at_a_frame_boundary():
     build = QUICK.replace(debug=True)
     res, old, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=6,
                                   during=during)
-    new, _ = expected(cfg2, forest, frames, True)
+    new, _ = expected_results(cfg2, forest, frames, True)
     k, _ = switch_point(cfg, res, old, new, len(frames))
     assert k in (cfg.nt + 1, cfg.nt + 2), f"switch at frame {k}"
 
@@ -394,7 +394,7 @@ def test_core_forest_rewritten_while_streaming():
     build = QUICK.replace(debug=True)
     res, old, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=13,
                                   during=during)
-    new, _ = expected(cfg, forest_b, frames, True)
+    new, _ = expected_results(cfg, forest_b, frames, True)
     first, which = switch_point(cfg, res, old, new, len(frames))
     assert "both" not in which, "the two forests should differ on every frame"
     assert first in (cfg.nt + 1, cfg.nt + 2), f"switch at frame {first}"

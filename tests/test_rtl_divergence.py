@@ -13,13 +13,11 @@ formats, and so does every test input range here.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 import pytest
 
-from tauflow.model import data, fixed, sequences
-from tauflow.model.config import DEFAULT, Fmt, small_config
+from tauflow.model import fixed
+from tauflow.model.config import DEFAULT, small_config
 from tauflow.rtl.divergence import Divergence
 from tauflow.rtl.layouts import div2_layout, div_s_layout, flow_layout
 from tauflow.rtl.smooth import Smooth
@@ -27,17 +25,11 @@ from tauflow.sim import runner
 from tauflow.sim.payload import Codec
 
 from conftest import record_beats
+from helpers import div_set, flow_config, flow_set, random_flow
 from rtl_bench import STALLS, cycles_per_pixel, frame_beats, run_cocotb, run_stream
 
 #: Flow (and leaf) widths the data tests run at: the configured one and a narrower one.
 FLOW_BITS = [12, 10]
-
-
-def flow_config(cfg, bits: int):
-    """``cfg`` with ``fx.flow`` and ``fx.leaf`` ``bits`` wide (same fractional bits)."""
-    fx = cfg.fx
-    return cfg.replace(fx=fx.replace(flow=Fmt(bits, fx.flow.frac),
-                                     leaf=Fmt(bits, fx.leaf.frac)))
 
 
 def div2_range(cfg) -> tuple[int, int]:
@@ -51,23 +43,6 @@ def assert_fits(layout, beats):
     codec = Codec(layout)
     for b in beats:
         codec.pack(b)
-
-
-def random_flow(cfg, shape, seed: int, p_valid: float = 0.85):
-    """Random flow codes (full range, and a smooth expanding field) with random
-    validity: ``(vx, vy, ok_x, ok_y)``, each ``shape``."""
-    rng = np.random.default_rng(seed)
-    fmt = cfg.fx.flow
-    n, h, w = shape
-    yy, xx = np.mgrid[0:h, 0:w]
-    vx = rng.integers(fmt.min, fmt.max + 1, size=shape)
-    vy = rng.integers(fmt.min, fmt.max + 1, size=shape)
-    if n > 1:      # frame 1: a looming field (positive divergence) with small noise
-        vx[1] = np.clip((xx - w / 2) * 9 + rng.integers(-20, 21, (h, w)), fmt.min, fmt.max)
-        vy[1] = np.clip((yy - h / 2) * 9 + rng.integers(-20, 21, (h, w)), fmt.min, fmt.max)
-    ok_x = rng.random(shape) < p_valid
-    ok_y = rng.random(shape) < p_valid
-    return vx, vy, ok_x, ok_y
 
 
 @pytest.mark.parametrize("stall", STALLS)
@@ -159,36 +134,6 @@ def test_smooth_amaranth_default_window_on_small_frame():
 # --- cocotb + Verilator ----------------------------------------------------------------
 
 CONFIGS = {"small": small_config(), "default": DEFAULT}
-
-
-@lru_cache(maxsize=8)
-def flow_set(h: int, w: int, flow_bits: int = DEFAULT.fx.flow.width):
-    """Two frames of flow codes ``(vx, vy, ok_x, ok_y)``, each ``(2, h, w)``: the fixed
-    model's flow (shipped default forest, leaves and flow ``flow_bits`` wide) of a
-    looming Middlebury sequence, cropped at the centre, with 3 % of the validity bits
-    cleared; then random codes with random validity (85 %)."""
-    from tauflow.model.forest import load_default
-    base = flow_config(DEFAULT, flow_bits)
-    # The flow does not depend on the TTC table's calibration; leave it out.
-    cfg = base.replace(ttc_calibrated=False) if hasattr(base, "ttc_calibrated") else base
-    fm = fixed.FixedModel(cfg, load_default(DEFAULT))
-    img = data.eval_image(data.EVAL_IMAGES[3])
-    seq = sequences.looming(img, 0.01, cfg.nt)
-    y0, x0 = (img.shape[0] - h) // 2, (img.shape[1] - w) // 2
-    vx, vy, ox, oy = fm.flow_codes(fixed.dog(seq.frames, cfg), np.arange(y0, y0 + h),
-                                   np.arange(x0, x0 + w))
-    rng = np.random.default_rng(12)
-    ox, oy = ox & (rng.random((h, w)) > 0.03), oy & (rng.random((h, w)) > 0.03)
-    rvx, rvy, rox, roy = random_flow(cfg, (1, h, w), seed=13)
-    return tuple(np.stack([a, b[0]]) for a, b in
-                 ((vx, rvx), (vy, rvy), (ox, rox), (oy, roy)))
-
-
-def div_set(h: int, w: int, flow_bits: int = DEFAULT.fx.flow.width):
-    vx, vy, ox, oy = flow_set(h, w, flow_bits)
-    div2, ok = map(np.stack, zip(*(fixed.divergence(vx[f], vy[f], ox[f], oy[f])
-                                   for f in range(2))))
-    return div2, ok
 
 
 @pytest.mark.parametrize("stall", STALLS)

@@ -27,14 +27,13 @@ from tauflow.sim import runner
 
 import rtl_bench
 from conftest import record_beats, record_count
-
-from test_rtl_spatial import random_temporal, real_temporal
+from helpers import random_temporal, real_temporal
+from rtl_bench import STALLS
 
 CONFIGS = {"small": small_config(), "default": DEFAULT,
            "small-raw": small_config(feature="raw"),
            "small-paper": small_config(feature="raw", opponent=False),
            "small-cross": small_config(cross_channel=True)}
-STALLS = ("none", "periodic", "random")
 
 
 def random_energies(cfg, n: int, seed: int) -> np.ndarray:
@@ -216,7 +215,7 @@ def test_spatial_features_chain_amaranth():
 
     from tauflow.rtl.layouts import temporal_layout
     from tauflow.rtl.spatial_energy import SpatialEnergy
-    from test_rtl_spatial import columns as t_columns
+    from helpers import temporal_columns
 
     cfg = small_config()
     h, w = 4, 5
@@ -240,7 +239,7 @@ def test_spatial_features_chain_amaranth():
     e = spatial_energies(cfg, re, im)
     from tauflow.sim.payload import Codec
     cin = Codec(temporal_layout(cfg))
-    beats = [cin.unpack(v) for v in cin.pack_columns(**t_columns(re, im))]
+    beats = [cin.unpack(v) for v in cin.pack_columns(**temporal_columns(re, im))]
     dut = Chain()
     sim = Simulator(dut)
     sim.add_clock(1e-8)

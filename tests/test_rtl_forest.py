@@ -4,7 +4,7 @@ Two tiers: amaranth.sim unit tests (engine cycle counts, averaging and saturatio
 worst-case throughput), and cocotb + Verilator runs of the emitted Verilog on real
 features of the shipped default forest and on random trees of the small configuration,
 each under no, periodic and seeded random stalls on input and output.  Build settings
-``(walkers, lanes)``: :data:`SETTINGS`; ``(2, 3)`` is the fast build's
+``(walkers, lanes)``: ``helpers.SETTINGS``; ``(2, 3)`` is the fast build's
 (:data:`tauflow.rtl.pipeline.BUILDS`).
 """
 
@@ -21,72 +21,19 @@ from tauflow.model.config import DEFAULT, small_config
 from tauflow.model.fixed import FixedModel, average_terms
 from tauflow.model.fixedpoint import saturate, shift_add
 from tauflow.model.nodemem import QuantForest
-from tauflow.rtl.forest import Forest, forest_cycles, forest_worst_case
+from tauflow.rtl.forest import Forest, forest_worst_case
 from tauflow.rtl.tree_engine import TreeEngine, node_depth
 from tauflow.sim import runner
 
 from conftest import record_beats
-
-#: Build settings ``(walkers, lanes)`` under test: one lane with one or two walkers,
-#: three lanes of one walker (two lanes share a memory copy, the third has its own) and
-#: the fast build's three lanes of two walkers (three copies).
-SETTINGS = [(1, 1), (2, 1), (1, 3), (2, 3)]
-SETTING_IDS = [f"w{w}-l{n}" for w, n in SETTINGS]
+from helpers import (SETTING_IDS, SETTINGS, STALL_CASES, forest_cycles, random_features,
+                     random_qforest, small_set)
 
 
 def build_name(which: str, walkers: int, lanes: int) -> str:
     return f"forest-{which}-w{walkers}" + ("" if lanes == 1 else f"-l{lanes}")
 
 # --- test data -----------------------------------------------------------------------
-
-
-def random_qforest(cfg, rng, *, leaf_range=None) -> QuantForest:
-    """``cfg.n_trees`` random valid trees (preorder, at most ``cfg.max_depth`` deep and
-    ``cfg.max_splits`` splits), thresholds from :func:`random_features`' distribution."""
-    fx = cfg.fx
-    lo, hi = leaf_range or (fx.leaf.min, fx.leaf.max)
-    size = 2 * cfg.max_splits + 1
-    T = cfg.n_trees
-    feature = np.full((T, size), -1, np.int64)
-    thr, left, right, leaf = (np.zeros((T, size), np.int64) for _ in range(4))
-    n_nodes = np.zeros(T, np.int64)
-    for t in range(T):
-        count = [0, 0]                         # nodes, splits
-
-        def grow(depth):
-            i = count[0]
-            count[0] += 1
-            if depth < cfg.max_depth and count[1] < cfg.max_splits and rng.random() < 0.8:
-                count[1] += 1
-                feature[t, i] = rng.integers(cfg.n_inputs)
-                thr[t, i] = _values(rng, cfg, 1)[0]
-                left[t, i] = grow(depth + 1)
-                right[t, i] = grow(depth + 1)
-            else:
-                leaf[t, i] = rng.integers(lo, hi + 1)
-            return i
-
-        grow(0)
-        n_nodes[t] = count[0]
-    return QuantForest(feature, thr, left, right, leaf, n_nodes, cfg)
-
-
-def _values(rng, cfg, n):
-    f = cfg.fx.feature
-    v = rng.normal(0, 3000, n).astype(np.int64)
-    ext = rng.random(n)
-    v = np.where(ext < 0.02, f.min, np.where(ext > 0.98, f.max, v))
-    return saturate(v, f)
-
-
-def random_features(cfg, qf, rng, n):
-    """Feature codes ``(n, n_inputs)``; one in four equal to a threshold of the forest
-    (the ``<=`` edge)."""
-    x = _values(rng, cfg, n * cfg.n_inputs).reshape(n, cfg.n_inputs)
-    thresholds = qf.threshold[qf.feature >= 0]
-    pick = rng.random(x.shape) < 0.25
-    x[pick] = rng.choice(thresholds, pick.sum())
-    return x
 
 
 @lru_cache(maxsize=1)
@@ -116,17 +63,6 @@ def default_set():
         oky.append(oky_.ravel())
     return cfg, fm.qforest, np.concatenate(fx), np.concatenate(fy), \
         np.concatenate(okx), np.concatenate(oky)
-
-
-@lru_cache(maxsize=1)
-def small_set():
-    cfg = small_config()
-    rng = np.random.default_rng(2019)
-    qf = random_qforest(cfg, rng)
-    n = 600
-    fx, fy = random_features(cfg, qf, rng, n), random_features(cfg, qf, rng, n)
-    okx, oky = rng.random(n) < 0.8, rng.random(n) < 0.8
-    return cfg, qf, fx, fy, okx, oky
 
 
 def chain_qforest(cfg) -> QuantForest:
@@ -333,9 +269,6 @@ def test_forest_saturates(walkers, lanes):
 
 
 # --- cocotb + Verilator ------------------------------------------------------------------
-
-STALL_CASES = [("none", "none"), ("periodic", "periodic"), ("random", "random")]
-
 
 def run_stream_forest(which, walkers, lanes, stall_in, stall_out, testcase="forest_stream",
                       data=None):

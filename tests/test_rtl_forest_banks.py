@@ -27,14 +27,13 @@ from tauflow.model.config import DEFAULT
 from tauflow.model.fixed import average_terms
 from tauflow.model.fixedpoint import saturate, shift_add
 from tauflow.model.nodemem import QuantForest
-from tauflow.rtl.forest import Forest, forest_cycles
+from tauflow.rtl.forest import Forest
 from tauflow.rtl.tree_engine import TreeEngine, node_depth
 from tauflow.sim import runner
 
 from conftest import record_beats, record_count
-
-from test_rtl_forest import (SETTING_IDS, SETTINGS, STALL_CASES, random_qforest,
-                             small_set)
+from helpers import (SETTING_IDS, SETTINGS, STALL_CASES, forest_cycles, random_qforest,
+                     small_set)
 
 #: Cycles between two ``wr_en`` of the test writers: the fastest the write port allows
 #: (and the AXI4-Lite register block gives), and one slower, alternating (amaranth.sim) or

@@ -1,5 +1,5 @@
 """The input framer (rtl/framer.py) under amaranth.sim: every malformed-frame case of the
-README's rule, against a reference written from that rule (``mend`` below).
+README's rule, against a reference written from that rule (``helpers.mend``).
 
 Each case is a list of packets (a packet: the pixels of one ``tlast``-terminated line,
 ``sof`` on its first pixel when it begins a frame).  The framer must emit exactly
@@ -9,46 +9,18 @@ regenerated, and report each malformation with its kind, under no and random sta
 
 from __future__ import annotations
 
-import random
-
 import numpy as np
 import pytest
 from amaranth.sim import Simulator
 
 from tauflow.model.config import small_config
 from tauflow.rtl.framer import FrameError, Framer
+from tauflow.sim.stalls import pattern
 
 from conftest import record_beats, record_count
+from helpers import mend
 
 W, H = 6, 4
-
-
-def mend(packets, w=W, h=H):
-    """Reference of the mending rule: ``(frames, errors)``, ``frames`` a list of
-    ``(h, w)`` arrays, ``errors`` the list of :class:`FrameError` kinds in order."""
-    frames, errors = [], []
-    cur, y = None, 0
-    for pixels, sof in packets:
-        if sof:
-            if cur is not None:
-                errors.append(FrameError.EARLY_SOF)
-                frames.append(cur)
-            cur, y = np.zeros((h, w), np.int64), 0
-        elif cur is None:
-            errors.extend([FrameError.STRAY] * len(pixels))
-            continue
-        n = len(pixels)
-        cur[y, :min(n, w)] = pixels[:w]
-        if n < w:
-            errors.append(FrameError.SHORT_LINE)
-        elif n > w:
-            errors.append(FrameError.LONG_LINE)
-        y += 1
-        if y == h:
-            frames.append(cur)
-            cur = None
-    assert cur is None, "cases end with a whole frame"
-    return frames, errors
 
 
 def run(packets, *, stall=False, seed=0):
@@ -56,12 +28,13 @@ def run(packets, *, stall=False, seed=0):
     dut = Framer(cfg=small_config(), width=W, height=H)
     beats = [(px, int(sof and k == 0), int(k == len(pixels) - 1))
              for pixels, sof in packets for k, px in enumerate(pixels)]
-    rng = random.Random(seed)
+    stalls = pattern("random", p=0.3) if stall else pattern("none")
+    go_in, go_out = stalls.decisions(seed), stalls.decisions(seed + 1)
     got, errors = [], []
 
     async def source(ctx):
         for px, sof, eol in beats:
-            while stall and rng.random() < 0.3:
+            while not next(go_in):
                 await ctx.tick()
             ctx.set(dut.i.valid, 1)
             ctx.set(dut.i.payload, {"pixel": px, "sof": sof, "eol": eol})
@@ -71,7 +44,7 @@ def run(packets, *, stall=False, seed=0):
     async def sink(ctx):
         idle = 0
         while idle < 200:
-            ready = not (stall and rng.random() < 0.3)
+            ready = next(go_out)
             ctx.set(dut.o.ready, ready)
             _, _, valid, p, err = await ctx.tick().sample(dut.o.valid, dut.o.payload,
                                                           dut.error)
@@ -98,7 +71,7 @@ def good(n_frames=2, seed=1):
 
 
 def check(packets, stall):
-    want_frames, want_errors = mend(packets)
+    want_frames, want_errors = mend(packets, W, H)
     got, errors = run(packets, stall=stall, seed=3)
     n = len(want_frames)
     record_count(len(got), n * H * W)

@@ -14,76 +14,19 @@ first whole window must be INVALID, and every later beat equal.
 
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
-from tauflow.model import data, fixed, sequences, train
-from tauflow.model.config import small_config
+from tauflow.model import fixed
 from tauflow.model.fixed import FixedModel
 from tauflow.model.nodemem import QuantForest
 from tauflow.rtl.layouts import pixel_layout, result_layout
-from tauflow.rtl.pipeline import BUILDS, Build, Pipeline
+from tauflow.rtl.pipeline import BUILDS, Pipeline
 from tauflow.sim import runner
-from tauflow.sim.streams import STALLS
+from tauflow.sim.stalls import STALLS
 
 from conftest import record_beats
-
-#: A quick build of the small configuration (the default build's banks are sized for
-#: the full one and would leave the small one at tens of cycles per pixel).  Its
-#: spatial stage is the folded one, as the default build's (``ns`` = 9 <= 10 cycles).
-QUICK = Build(name="quick", temporal_mults=4, spatial_cycles=10, feature_cycles=4, walkers=2,
-              frame_store="onchip")
-
-
-@functools.lru_cache(maxsize=None)
-def small_forest():
-    cfg = small_config(train_speed=2.0)
-    return cfg, train.train_forest(cfg, seed=0, jobs=1, progress=False)
-
-
-def image():
-    return data.validation_images(1)[0][1]
-
-
-def frames_of(kind: str, cfg, n: int, h: int, w: int, factor: int = 1) -> np.ndarray:
-    img = image()
-    if kind == "looming":
-        seq = sequences.looming(img, 0.03, n)
-    else:
-        seq = sequences.translation(img, 0.8, -0.4, n)
-    H, W = h * factor, w * factor
-    y0, x0 = (img.shape[0] - H) // 2, (img.shape[1] - W) // 2
-    return seq.frames[:, y0:y0 + H, x0:x0 + W]
-
-
-def pixel_columns(frames: np.ndarray) -> dict:
-    n, h, w = frames.shape
-    yy, xx = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
-    sof = np.tile(((yy == 0) & (xx == 0)).ravel(), n)
-    eol = np.tile((xx == w - 1).ravel(), n)
-    return {"pixel": frames.reshape(-1).astype(np.int64), "sof": sof.astype(np.int64),
-            "eol": eol.astype(np.int64)}
-
-
-def expected(cfg, forest, frames: np.ndarray, debug: bool) -> dict:
-    """Per-beat results the core must give for ``frames`` (core-size frames)."""
-    n, h, w = frames.shape
-    inv = fixed.INVALID(cfg)
-    ttc = np.full((n, h, w), inv, np.int64)
-    cols = {}
-    if debug:
-        cols = {k: np.zeros((n, h, w), np.int64) for k in ("vx", "vy", "div_s")}
-    model = FixedModel(cfg, forest)
-    for res in model.run(frames):
-        ttc[res.frame] = res.codes["ttc"]
-        for k in cols:
-            cols[k][res.frame] = res.codes[k]
-    out = {"ttc": ttc.ravel(), "valid": (ttc != inv).ravel().astype(np.int64)}
-    out |= {k: v.ravel() for k, v in cols.items()}
-    out["known"] = np.repeat(np.arange(n) >= cfg.nt - 1, h * w)
-    return out, model
+from helpers import QUICK, expected_results, frames_of, pixel_columns, small_forest
 
 
 def run_pipeline(cfg, forest, frames, build, *, stall="none", seed=1, name=None):
@@ -94,7 +37,7 @@ def run_pipeline(cfg, forest, frames, build, *, stall="none", seed=1, name=None)
     dut = Pipeline(cfg=cfg, qforest=model.qforest, cal=model.cal, width=w, height=h,
                    build=build)
     core_frames = fixed.downsample(frames, f)
-    want, _ = expected(cfg, forest, core_frames, build.debug)
+    want, _ = expected_results(cfg, forest, core_frames, build.debug)
     res = runner.run_stream(
         dut, name=name or f"pipeline-{cfg.name}-{build.name}-{w}x{h}-d{int(build.debug)}-f{f}",
         layout_in=pixel_layout(cfg), layout_out=result_layout(cfg, build.debug),

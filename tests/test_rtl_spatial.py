@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tauflow.model import data, fixed, sequences
+from tauflow.model import fixed
 from tauflow.model.config import DEFAULT, small_config
 from tauflow.rtl.layouts import energy_layout, temporal_layout
 from tauflow.rtl.folded import (FoldedFilter, FoldedSpatialEnergy, combine_period,
@@ -30,40 +30,10 @@ from tauflow.sim import runner
 
 import rtl_bench
 from conftest import record_beats, record_count
+from helpers import random_temporal, real_temporal, temporal_columns
+from rtl_bench import STALLS
 
 CONFIGS = {"small": small_config(), "default": DEFAULT}
-STALLS = ("none", "periodic", "random")
-
-
-def random_temporal(cfg, n: int, h: int, w: int, seed: int):
-    """``(re, im)`` of shape ``(n, F, H, W)``: uniform codes over the whole temporal
-    range, ``im[:, 0] = 0``; a block of each frame at the format's extremes (the Gabor
-    sums saturate there)."""
-    rng = np.random.default_rng(seed)
-    t = cfg.fx.temporal
-    F = len(cfg.ft_pos)
-    re = rng.integers(t.min, t.max + 1, size=(n, F, h, w))
-    im = rng.integers(t.min, t.max + 1, size=(n, F, h, w))
-    hb, wb = max(1, h // 2), max(1, w // 2)
-    sign = np.where((np.arange(wb) // 2) % 2 == 0, t.max, t.min)
-    re[0, :, :hb, :wb] = sign
-    im[0, :, :hb, :wb] = -sign - 1
-    if n > 1:
-        re[1, :, hb:, wb:] = t.max
-        im[1, :, hb:, wb:] = t.min
-    im[:, 0] = 0
-    return re, im
-
-
-def real_temporal(cfg, n: int, h: int, w: int, image: str = "Grove"):
-    """Temporal codes of ``n`` consecutive windows of a Middlebury image translating by
-    (1.5, -0.7) pixels/frame, each the middle ``h`` x ``w`` crop."""
-    img = data.eval_image(image)
-    seq = sequences.translation(img, 1.5, -0.7, cfg.nt + n - 1)
-    y0, x0 = (img.shape[0] - h) // 2, (img.shape[1] - w) // 2
-    dogs = fixed.dog(seq.frames[:, y0:y0 + h, x0:x0 + w], cfg)
-    out = [fixed.temporal(dogs[k:k + cfg.nt], cfg) for k in range(n)]
-    return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
 
 
 def expected(re, im, cfg):
@@ -72,21 +42,10 @@ def expected(re, im, cfg):
     return np.stack([o[0] for o in out]), np.stack([o[1] for o in out])
 
 
-def columns(re, im):
-    """Raster-order input columns (``temporal_layout``) of ``(n, F, H, W)`` codes."""
-    n, F, h, w = re.shape
-    yy, xx = np.mgrid[0:h, 0:w]
-    return {"re": re.transpose(0, 2, 3, 1).reshape(-1, F),
-            "im": im.transpose(0, 2, 3, 1).reshape(-1, F),
-            "full": np.ones(n * h * w, np.int64),
-            "sof": np.tile(((yy == 0) & (xx == 0)).ravel(), n).astype(np.int64),
-            "eol": np.tile((xx == w - 1).ravel(), n).astype(np.int64)}
-
-
 def check(out: dict, re, im, cfg):
     ex, ey = expected(re, im, cfg)
     n, nf, h, w = ex.shape
-    cols = columns(re, im)
+    cols = temporal_columns(re, im)
     want = {"ex": ex.transpose(0, 2, 3, 1).reshape(-1, nf),
             "ey": ey.transpose(0, 2, 3, 1).reshape(-1, nf),
             "sof": cols["sof"], "eol": cols["eol"]}
@@ -130,7 +89,7 @@ def test_schedule():
 def run_amaranth(dut, re, im, *, stall="none", seed=0, drain=200):
     from tauflow.sim.payload import Codec
     cin = Codec(temporal_layout(dut._cfg))
-    beats = [cin.unpack(v) for v in cin.pack_columns(**columns(re, im))]
+    beats = [cin.unpack(v) for v in cin.pack_columns(**temporal_columns(re, im))]
     got, cycles = rtl_bench.run_stream(dut, beats, len(beats), stall_in=stall,
                                        stall_out=stall, seed=seed, drain=drain)
     return rtl_bench.as_columns(got), cycles
@@ -163,7 +122,7 @@ def run_cocotb(config, width, height, cycles, stall, re, im, *, seed=1, cls=Spat
     tag = "folded" if cls is FoldedSpatialEnergy else "spatial"
     res = runner.run_stream(dut, name=f"{tag}-{config}-{width}x{height}-c{cycles}",
                             layout_in=temporal_layout(cfg), layout_out=energy_layout(cfg),
-                            inputs=columns(re, im), stall_in=stall, stall_out=stall,
+                            inputs=temporal_columns(re, im), stall_in=stall, stall_out=stall,
                             seed=seed, scale=cyc,
                             timeout_cycles=20 * cyc * (re[:, 0].size
                                                        + 2 * cfg.ns * width) + 5000)
