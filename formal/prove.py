@@ -167,29 +167,28 @@ def registers_harness(table="small", registers_cls=None) -> Harness:
 
 
 def _core(build_name, pipeline_cls=None, core_cls=None, cfg="small"):
-    """The Core at 8 x 6 pixels: the small configuration with the forest the RTL tests
-    train (``tests/test_rtl_pipeline.small_forest``, cached under ``build/cache``), or
-    the default configuration with the shipped forest (its RTLIL takes ~80 s)."""
-    from tauflow.model.fixed import FixedModel
+    """The Core at 8 x 6 pixels (``Core.from_forest``): the small configuration with the
+    forest the RTL tests use (:func:`tauflow.model.train.small_forest`, its training
+    set cached under ``build/cache``), or the default configuration with the shipped
+    forest (its RTLIL takes ~80 s).  ``pipeline_cls`` replaces the core's Pipeline (a
+    mutant), patched into ``tauflow.rtl.core`` while the core is built."""
     from tauflow.rtl import core as core_mod
     from tauflow.rtl.pipeline import BUILDS
     if cfg == "small":
         from tauflow.model import train
-        from tauflow.model.config import small_config
-        config = small_config(train_speed=2.0)
-        forest = train.train_forest(config, seed=0, jobs=1, progress=False)
+        forest = train.small_forest()
+        config = forest.config
     else:
         from tauflow.model.config import DEFAULT
         from tauflow.model.forest import load_default
         config, forest = DEFAULT, load_default()
     build = {"ddr": BUILDS["default"].replace(debug=True),
              "onchip": BUILDS["default"].replace(frame_store="onchip")}[build_name]
-    model = FixedModel(config, forest)
     patch = (mock.patch.object(core_mod, "Pipeline", pipeline_cls) if pipeline_cls
              else contextlib.nullcontext())
     with patch:
-        return (core_cls or core_mod.Core)(cfg=config, qforest=model.qforest,
-                                           cal=model.cal, width=8, height=6, build=build)
+        return (core_cls or core_mod.Core).from_forest(forest, cfg=config, width=8, height=6,
+                                                       build=build)
 
 
 def core_harness(build="ddr", pipeline_cls=None, cfg="small") -> Harness:

@@ -22,7 +22,7 @@ from tauflow.model.fixed import FixedModel
 from tauflow.rtl import core as core_mod
 from tauflow.rtl.core import ID, Core, out_layout, registers
 from tauflow.sim import runner
-from tauflow.sim.stalls import STALLS
+from tauflow.sim.stalls import STALLS, pattern
 
 from conftest import record_beats, record_count
 from helpers import QUICK, expected_results, frames_of, mend, small_forest
@@ -55,8 +55,7 @@ def run_core(cfg, forest, frames, build, *, pause="none", seed=1, writes=(), deb
     n, H, W = frames.shape
     f = build.downsample
     h, w = H // f, W // f
-    model = FixedModel(cfg, forest)
-    dut = Core(cfg=cfg, qforest=model.qforest, cal=model.cal, width=w, height=h, build=build)
+    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
     off = offsets(cfg, build)
     reads = [off[k] for k in ("ID", "VERSION", "FRAME_SIZE", "BUILD", "STATUS", "FRAMES_IN",
                               "FRAMES_OUT", "MALFORMED", "THRESHOLD_LO", "FOREST_STATUS")] + [0xFC]
@@ -161,27 +160,28 @@ def test_core_register_map_documented():
 
 def test_core_lint():
     cfg, forest = small_forest()
-    model = FixedModel(cfg, forest)
-    runner.lint(Core(cfg=cfg, qforest=model.qforest, cal=model.cal, width=40, height=32,
-                     build=QUICK.replace(debug=True)), name="core-quick")
+    runner.lint(Core.from_forest(forest, cfg=cfg, width=40, height=32,
+                                 build=QUICK.replace(debug=True)), name="core-quick")
 
 
 def core_exe(cfg, forest, build, w, h, name):
-    model = FixedModel(cfg, forest)
-    dut = Core(cfg=cfg, qforest=model.qforest, cal=model.cal, width=w, height=h, build=build)
+    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
     return runner.build_core_exe(dut, name=name)
 
 
-@pytest.mark.parametrize("seed", [None, 7], ids=["no-stall", "random-stall"])
-def test_core_verilator_testbench(seed):
+@pytest.mark.parametrize("seed,stall", [(None, None), (7, None), (7, pattern("periodic"))],
+                         ids=["no-stall", "random-stall", "periodic-stall"])
+def test_core_verilator_testbench(seed, stall):
     """The Verilator-only testbench (``sim/tb_core.cpp``, behind the long regression and
-    the report's throughput) gives the same beats the model does."""
+    the report's throughput) gives the same beats the model does, without stalls, with
+    its default ``random:p=0.25`` and with a named pattern of :mod:`tauflow.sim.stalls`."""
     cfg, forest = small_forest()
     build = QUICK.replace(debug=True)
     frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
     exe = core_exe(cfg, forest, build, 40, 32, "core-exe-small-quick")
     n = len(frames)
-    res = runner.run_core_exe(exe, frames, n * 40 * 32, seed=seed, run_name=f"s{seed}")
+    res = runner.run_core_exe(exe, frames, n * 40 * 32, seed=seed, stall=stall,
+                              run_name=f"s{seed}-{stall and stall.kind}")
     want, _ = expected_results(cfg, forest, frames, True)
     check(cfg, build, {"beats": [f"{int(v):x}" for v in res.tdata],
                        "tuser": res.tuser.astype(int).tolist(),

@@ -20,7 +20,6 @@ from tauflow.model import data, fixed
 from tauflow.model import ttc as ttc_mod
 from tauflow.model.config import DEFAULT
 from tauflow.model.evaluate import TTC0
-from tauflow.model.fixed import FixedModel
 from tauflow.model.forest import load_default
 from tauflow.model.sequences import ttc_looming
 from tauflow.rtl.core import Core, out_layout
@@ -35,7 +34,6 @@ pytestmark = pytest.mark.slow
 def test_army_320x240():
     cfg = DEFAULT
     forest = load_default(cfg)
-    model = FixedModel(cfg, forest)
     # The default build (frame store in DDR: the testbench's AXI4 memory model) with
     # debug results.
     build = BUILDS["default"].replace(name="default-debug", debug=True)
@@ -43,7 +41,8 @@ def test_army_320x240():
     k0 = int(round((TTC0 - 2.5) * cfg.fps)) - cfg.nt + 1
     frames = seq.frames[k0:k0 + cfg.nt + 2]
     n, h, w = frames.shape
-    dut = Core(cfg=cfg, qforest=model.qforest, cal=model.cal, width=w, height=h, build=build)
+    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
+    model = dut.model
     exe = runner.build_core_exe(dut, name=f"core-exe-default-{w}x{h}")
     res = runner.run_core_exe(exe, frames, n * h * w, run_name="army")
 
