@@ -264,6 +264,30 @@ def test_report_files_small(tmp_path):
     assert rep["resources"][0]["resources"] == row["resources"]
 
 
+def test_build_entry_small(tmp_path):
+    """A build's entry of the builds table (small configuration, 40 x 32, simulated):
+    the fields scripts read, and their arithmetic."""
+    from tauflow.rtl.pipeline import Target
+    cfg, forest = small_forest()
+    b = QUICK.replace(name="quick-entry", frame_store="ddr", target=Target(40, 32, 30.0))
+    e = report.build_entry(cfg, forest, b, out=tmp_path, frames=3, log=lambda *a: None)
+    for k in ("name", "width", "height", "stride", "clock_mhz", "cycles_per_pixel", "fps",
+              "simulated", "lut", "ff", "dsp", "ramb36", "xc7z045_percent"):
+        assert k in e, k
+    assert e["simulated"] and e["frames_simulated"] == 3 and (e["width"], e["height"]) == (40, 32)
+    cpf = sum(e["cycles_per_frame"]) / len(e["cycles_per_frame"])
+    assert e["cycles_per_pixel"] == pytest.approx(cpf / (40 * 32))
+    assert e["cycles_per_pixel"] >= e["schedule_cycles_per_pixel"]
+    assert e["fps"] == pytest.approx(b.clock_mhz * 1e6 / cpf)
+    z = synthesis.utilisation({"LUT": e["lut"], "LUT_memory": 0, "FF": e["ff"],
+                               "DSP48E1": e["dsp"], "RAMB36": e["ramb36"]}, "XC7Z045")
+    assert e["xc7z045_percent"]["lut"] == pytest.approx(z["LUT"]) and e["lut"] > 0
+    assert e["xc7z045_percent"]["ramb36"] == pytest.approx(z["RAMB36"])
+    assert e["ddr_bytes_s"] > 0 and e["meets_target"] == (e["fps"] >= 30.0)
+    md = "\n".join(render.builds_markdown([e]))
+    assert "| quick-entry | 40x32 |" in md and "simulated, 3 frames" in md
+
+
 def test_sweep_outputs(tmp_path):
     res = {"generated": "now", "width": 320, "height": 240, "frame_store": "ddr",
            "fill_rows": 22.3, "images": "all 12", "rows": []}

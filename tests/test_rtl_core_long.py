@@ -1,14 +1,15 @@
-"""Long regression (``make regress``): the default core at 320 x 240 on the Army looming
-sequence of the paper's Figure 4, through the Verilator-only testbench.
+"""Long regression (``make regress``): the named builds at their target frame sizes (the
+default core at 320 x 240, the fast one at 640 x 480, and at 128 x 96) on the Army
+looming sequence of the paper's Figure 4, through the Verilator-only testbench.
 
-The core of the default build with debug results (flow and smoothed divergence on the
+The core of each build with debug results (flow and smoothed divergence on the
 stream too), the default configuration and the shipped forest, streams ``nt + 2``
 frames of the Section 3.2 Army sequence (camera approaching from 4.5 s at 30 fps)
 starting where the TTC is about 2.5 s.  Every result beat must equal the fixed model's;
 the global-average TTC per frame (``tauflow.model.ttc.global_ttc``) of the RTL's codes
 must equal the model's, and lie near the ground truth.  Prints the measured cycles per
-pixel and latency, and keeps the result beats in ``build/regress/army_320x240.npz``
-(the notebook's full-configuration panel).
+pixel and latency, and keeps the result beats in ``build/regress/army_<size>.npz``
+(``army_320x240.npz``: the notebook's full-configuration panel).
 """
 
 from __future__ import annotations
@@ -31,19 +32,27 @@ from conftest import record_beats
 pytestmark = pytest.mark.slow
 
 
-def test_army_320x240():
+ARMY = [  # (build, width, height): each build at its target's frame size, and the fast
+    # build on a small frame too (a tenth of the simulation)
+    pytest.param("default", 320, 240, id="default-320x240"),
+    pytest.param("fast", 640, 480, id="fast-640x480"),
+    pytest.param("fast", 128, 96, id="fast-128x96"),
+]
+
+
+@pytest.mark.parametrize("build_name,w,h", ARMY)
+def test_army(build_name, w, h):
     cfg = DEFAULT
     forest = load_default(cfg)
-    # The default build (frame store in DDR: the testbench's AXI4 memory model) with
-    # debug results.
-    build = BUILDS["default"].replace(name="default-debug", debug=True)
-    seq = ttc_looming(data.eval_source("Army"), shape=cfg.image_size, ttc0=TTC0, fps=cfg.fps)
+    # The build (frame store in DDR: the testbench's AXI4 memory model) with debug results.
+    build = BUILDS[build_name].replace(name=f"{build_name}-debug", debug=True)
+    seq = ttc_looming(data.eval_source("Army"), shape=(h, w), ttc0=TTC0, fps=cfg.fps)
     k0 = int(round((TTC0 - 2.5) * cfg.fps)) - cfg.nt + 1
     frames = seq.frames[k0:k0 + cfg.nt + 2]
     n, h, w = frames.shape
     dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
     model = dut.model
-    exe = runner.build_core_exe(dut, name=f"core-exe-default-{w}x{h}")
+    exe = runner.build_core_exe(dut, name=f"core-exe-{build_name}-{w}x{h}")
     res = runner.run_core_exe(exe, frames, n * h * w, run_name="army")
 
     lay = out_layout(cfg, True)
@@ -72,15 +81,17 @@ def test_army_320x240():
         gt.append(float(seq.ttc[k0 + k]))
     record_beats(compared)
     assert got_ttc == want_ttc
-    assert np.all(np.abs(np.array(got_ttc) - np.array(gt)) < 0.5), (got_ttc, gt)
+    if (w, h) == (build.target.width, build.target.height):     # a whole camera frame
+        assert np.all(np.abs(np.array(got_ttc) - np.array(gt)) < 0.5), (got_ttc, gt)
     assert np.array_equal(res.tuser.reshape(n, -1)[:, 0], np.ones(n))
     per_px = res.cycles_per_frame() / (h * w)
     # For the notebook's full-configuration panel (notebooks/compare.ipynb).
     out = runner.ROOT / "build" / "regress"
     out.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out / "army_320x240.npz", tdata=res.tdata, k0=k0, n=n,
+    tag = f"{w}x{h}" if build_name == "default" else f"{build_name}_{w}x{h}"
+    np.savez_compressed(out / f"army_{tag}.npz", tdata=res.tdata, k0=k0, n=n,
                         rtl_ttc=np.array(got_ttc), model_ttc=np.array(want_ttc),
                         gt=np.array(gt), cycles_per_pixel=per_px, latency=res.latency)
-    print(f"\nArmy 320x240: global TTC RTL {np.round(got_ttc, 3).tolist()} s, ground truth "
+    print(f"\nArmy {build_name} {w}x{h}: global TTC RTL {np.round(got_ttc, 3).tolist()} s, ground truth "
           f"{np.round(gt, 3).tolist()} s; {per_px.mean():.2f} cycles/pixel, latency "
           f"{res.latency} cycles")

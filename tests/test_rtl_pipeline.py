@@ -91,7 +91,8 @@ def test_pipeline_parallel_spatial(stall):
     """The parallel spatial stage (register windows, rtl/spatial_energy.py: the fast
     build's) in the whole pipeline: ``spatial_cycles < ns``."""
     cfg, forest = small_forest()
-    build = QUICK.replace(name="quick-parallel", spatial_cycles=4, debug=True)
+    build = QUICK.replace(name="quick-parallel", spatial_cycles=4, spatial_form="parallel",
+                          debug=True)
     frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
     res, want, shape = run_pipeline(cfg, forest, frames, build, stall=stall, seed=5)
     check(res, want, shape)

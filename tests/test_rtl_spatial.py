@@ -16,16 +16,18 @@ the model.
 
 from __future__ import annotations
 
+import math
+
 
 import numpy as np
 import pytest
 
 from tauflow.model import fixed
 from tauflow.model.config import DEFAULT, small_config
-from tauflow.rtl.layouts import energy_layout, temporal_layout
+from tauflow.rtl.layouts import energy_layout, shape_of, temporal_layout
 from tauflow.rtl.folded import (FoldedFilter, FoldedSpatialEnergy, combine_period,
                                 combine_plan, spatial_stage)
-from tauflow.rtl.spatial_energy import SpatialEnergy, gabor_plan, gabor_terms
+from tauflow.rtl.spatial_energy import SpatialEnergy, _signals, gabor_plan, gabor_terms
 from tauflow.sim import runner
 
 import rtl_bench
@@ -123,7 +125,7 @@ def run_cocotb(config, width, height, cycles, stall, re, im, *, seed=1, cls=Spat
     res = runner.run_stream(dut, name=f"{tag}-{config}-{width}x{height}-c{cycles}",
                             layout_in=temporal_layout(cfg), layout_out=energy_layout(cfg),
                             inputs=temporal_columns(re, im), stall_in=stall, stall_out=stall,
-                            seed=seed, scale=cyc,
+                            seed=seed, scale=math.ceil(cyc),
                             timeout_cycles=20 * cyc * (re[:, 0].size
                                                        + 2 * cfg.ns * width) + 5000)
     check(res.out, re, im, cfg)
@@ -182,7 +184,10 @@ def test_spatial_lint(config, cycles):
 def test_folded_schedule():
     cfg = DEFAULT                                    # 17 signals, 4 fS, 9 x 4 groups
     assert spatial_stage(cfg, 44) is FoldedSpatialEnergy
-    assert spatial_stage(cfg, 40) is SpatialEnergy
+    assert spatial_stage(cfg, 40, "parallel") is SpatialEnergy
+    assert spatial_stage(cfg, 11) is FoldedSpatialEnergy
+    with pytest.raises(ValueError):
+        spatial_stage(cfg, 44, "parallel")
     assert FoldedSpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=44) == 44
     assert FoldedSpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=0) == cfg.ns == 41
     # 44 cycles: lanes of 9 groups (4 x 9 + 6 = 42 <= 44), 4 lanes; 41: 8 groups, 5 lanes
@@ -218,9 +223,92 @@ def test_folded_amaranth_frame_smaller_than_window(w, h):
     check(out, re, im, cfg)
 
 
+# --- folded lanes: below ns cycles per pixel -----------------------------------------
+
+@pytest.mark.parametrize("axis", ["x", "y"])
+def test_gauss_shared_multipliers(axis):
+    """Two signals on one multiplier, one cycle apart (period ns + 1): the same outputs
+    as one multiplier each, under random stalls."""
+    cfg, w, h = small_config(), 7, 5
+    n = _signals(cfg)[1]
+    rng = np.random.default_rng(1)
+    t = cfg.fx.temporal
+    beats = [{"data": [int(v) for v in rng.integers(t.min, t.max + 1, n)],
+              "sof": int(k % (w * h) == 0), "eol": int(k % w == w - 1)}
+             for k in range(2 * w * h)]
+    outs = []
+    for share in (False, True):
+        dut = FoldedFilter(cfg=cfg, axis=axis, kind="gauss", code=shape_of(cfg.fx.temporal),
+                           width=w, height=h, share=share)
+        assert dut.period == cfg.ns + share
+        got, _ = rtl_bench.run_stream(dut, beats, len(beats), stall_in="random",
+                                      stall_out="random", seed=3, drain=100)
+        outs.append([g["data"] for g in got])
+    assert outs[0] == outs[1]
+    # and the Gauss of the model along the axis (zero outside the frame)
+    x = np.array([b["data"] for b in beats[:w * h]], dtype=np.int64).reshape(h, w, n)
+    g, r = fixed.taps(cfg).gauss.astype(np.int64), cfg.ns // 2
+    pad = np.pad(x, ((r, r), (0, 0), (0, 0)) if axis == "y" else ((0, 0), (r, r), (0, 0)))
+    acc = np.zeros_like(x)
+    for k in range(cfg.ns):
+        acc += g[k] * (pad[k:k + h] if axis == "y" else pad[:, k:k + w])
+    want = fixed.saturate(fixed.round_shift(acc, fixed.shifts(cfg)["spatial_mid"]),
+                          cfg.fx.spatial_mid)
+    assert outs[1][:w * h] == want.reshape(w * h, n).tolist()
+
+
+def test_laned_schedule():
+    cfg = DEFAULT
+    # 11 cycles: 4 lanes of the 42-cycle period (ns + 1: Gauss signals in pairs on one
+    # multiplier; combiners of 9 groups, 4 lanes), 10.5 cycles per pixel
+    assert FoldedSpatialEnergy.period_of(cfg=cfg, cycles=11) == 42
+    assert FoldedSpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=11) == 10.5
+    assert FoldedSpatialEnergy.multipliers_of(cfg=cfg, cycles=11) == 2 * 4 * (9 + 68 + 4)
+    # the line memories are split between the lanes, the row memories copied
+    assert FoldedSpatialEnergy.memory_bits(cfg=cfg, width=640, cycles=11) == (
+        (41 * 640 + 4 * (41 + 7)) * 17 * (16 + 18))
+    with pytest.raises(ValueError, match="divide"):
+        FoldedSpatialEnergy(cfg=cfg, width=642, height=8, cycles=11)
+
+
+LANED = [  # small configuration: period 10; cycles -> lanes
+    pytest.param(5, 8, 5, id="2lanes-8x5"),
+    pytest.param(3, 12, 6, id="4lanes-12x6"),
+    pytest.param(3, 4, 3, id="4lanes-4x3"),     # every output sees padding
+    pytest.param(3, 12, 2, id="4lanes-12x2"),
+]
+
+
+@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("cycles,w,h", LANED)
+def test_laned_amaranth_small(stall, cycles, w, h):
+    cfg = small_config()
+    re, im = random_temporal(cfg, 3, h, w, seed=30 + cycles + w)
+    out, _ = run_amaranth(FoldedSpatialEnergy(cfg=cfg, width=w, height=h, cycles=cycles),
+                          re, im, stall=stall, seed=7, drain=800)
+    check(out, re, im, cfg)
+
+
+def test_laned_amaranth_throughput():
+    """Four lanes, small configuration, no stalls: a frame every ``period / lanes``
+    cycles per pixel and a little."""
+    cfg, w, h = small_config(), 16, 12
+    dut = FoldedSpatialEnergy(cfg=cfg, width=w, height=h, cycles=3)
+    re, im = random_temporal(cfg, 4, h, w, seed=40)
+    out, _ = run_amaranth(dut, re, im, drain=800)
+    check(out, re, im, cfg)
+    ends = rtl_bench.run_stream.last_cycles[1].reshape(4, -1)[:, -1]
+    per_frame = np.diff(ends) / (w * h)
+    print(f"laned spatial, small config {w}x{h}: stage {dut.cycles} cycles/pixel, "
+          f"measured {per_frame.round(3).tolist()} per frame")
+    assert (per_frame <= dut.cycles * 1.1).all()
+
+
 FOLDED_SETS = [  # (config, width, height, cycles): the full configuration builds in ~1 min
     pytest.param("small", 12, 8, 0, id="small-12x8"),
     pytest.param("default", 6, 4, 44, id="default-6x4-c44"),
+    pytest.param("small", 12, 8, 3, id="small-12x8-4lanes"),
+    pytest.param("default", 8, 4, 11, id="default-8x4-4lanes", marks=_SLOW),
 ]
 
 
