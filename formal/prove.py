@@ -16,7 +16,6 @@ core's ports inherit it.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import re
 import shutil
@@ -25,7 +24,6 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from unittest import mock
 
 from amaranth.back import rtlil
 from amaranth.hdl import Assert, Cat, ClockDomain, Cover, Module, Mux, Signal, Value
@@ -171,9 +169,9 @@ def _core(build_name, pipeline_cls=None, core_cls=None, cfg="small"):
     forest the RTL tests use (:func:`tauflow.model.train.small_forest`, its training
     set cached under ``build/cache``), or the default configuration with the shipped
     forest (its RTLIL takes ~80 s).  ``pipeline_cls`` replaces the core's Pipeline (a
-    mutant), patched into ``tauflow.rtl.core`` while the core is built."""
+    mutant)."""
     from tauflow.rtl import core as core_mod
-    from tauflow.rtl.pipeline import BUILDS
+    from tauflow.rtl.pipeline import BUILDS, Pipeline
     if cfg == "small":
         from tauflow.model import train
         forest = train.small_forest()
@@ -184,24 +182,34 @@ def _core(build_name, pipeline_cls=None, core_cls=None, cfg="small"):
         config, forest = DEFAULT, load_default()
     build = {"ddr": BUILDS["default"].replace(debug=True),
              "onchip": BUILDS["default"].replace(frame_store="onchip")}[build_name]
-    patch = (mock.patch.object(core_mod, "Pipeline", pipeline_cls) if pipeline_cls
-             else contextlib.nullcontext())
-    with patch:
-        return (core_cls or core_mod.Core).from_forest(forest, cfg=config, width=8, height=6,
-                                                       build=build)
+    return (core_cls or core_mod.Core).from_forest(forest, cfg=config, width=8, height=6,
+                                                   build=build,
+                                                   pipeline=pipeline_cls or Pipeline)
 
 
 def core_harness(build="ddr", pipeline_cls=None, cfg="small") -> Harness:
     """The whole Core, every stage inside the Pipeline (and its FIFOs, and the DDR
     history) cut: their outputs are free.  Left is the Core's own logic, the Registers
     and the Pipeline's own logic including its result register, so the properties are
-    on the core's real ports ``m_axis`` and ``s_axil`` through the real wiring."""
+    on the core's real ports ``m_axis`` and ``s_axil`` through the real wiring (the
+    Pipeline's controllers are part of its own logic: not cut)."""
     c = _core(build, pipeline_cls, cfg=cfg)
     m, ports = _harness(c, "core")
     hold(m, "m_axis", c.m_axis.tvalid, c.m_axis.tready,
          [c.m_axis.tdata, c.m_axis.tuser, c.m_axis.tlast])
     axil_slave(m, c.s_axil)
-    return Harness(m, ports, ["cutpoint -noscopeinfo top.core.pipeline/t:top.core.pipeline.*"])
+    return Harness(m, ports, [_cut_stages()])
+
+
+def _cut_stages() -> str:
+    """``cutpoint`` of every stage instance inside the Pipeline, but not of its own
+    controllers (:data:`~tauflow.rtl.pipeline.Pipeline.CONTROLLERS`: the threshold latch,
+    the bank switch, the border mask, the frame validity), which stay under proof."""
+    from tauflow.rtl.pipeline import Pipeline
+    sel = "top.core.pipeline/t:top.core.pipeline.*"
+    for c in Pipeline.CONTROLLERS:
+        sel += f" top.core.pipeline/t:top.core.pipeline.{c} %d"
+    return f"cutpoint -noscopeinfo {sel}"
 
 
 # --- mutants: each breaks one rule, and its proof must fail --------------------------

@@ -100,6 +100,8 @@ class Core(wiring.Component):
     width, height : int
         The core's frame size (the camera's is ``downsample`` times larger).
     build : Build
+    pipeline : the datapath class, :class:`~.pipeline.Pipeline` (the formal checks give
+        mutants of it)
 
     Attributes
     ----------
@@ -117,7 +119,8 @@ class Core(wiring.Component):
 
     @classmethod
     def from_forest(cls, forest, *, width: int, height: int,
-                    build: Build = BUILDS["default"], cfg: Config | None = None) -> "Core":
+                    build: Build = BUILDS["default"], cfg: Config | None = None,
+                    pipeline=Pipeline) -> "Core":
         """The core for a forest: a :class:`~tauflow.model.forest.Forest`, or the path of
         a forest file (``Forest.save``'s ``.npz``), quantised and calibrated exactly as
         the fixed-point model does it.  ``cfg`` defaults to the forest's configuration.
@@ -131,15 +134,15 @@ class Core(wiring.Component):
         cfg = forest.config if cfg is None else cfg
         model = FixedModel(cfg, forest)
         core = cls(cfg=cfg, qforest=model.qforest, cal=model.cal, width=width,
-                   height=height, build=build)
+                   height=height, build=build, pipeline=pipeline)
         core.model = model
         return core
 
     def __init__(self, *, cfg: Config, qforest: QuantForest, cal=None, width: int,
-                 height: int, build: Build = BUILDS["default"]):
+                 height: int, build: Build = BUILDS["default"], pipeline=Pipeline):
         self._cfg, self._build = cfg, build
         self._width, self._height = width, height
-        self._pipe = Pipeline(cfg=cfg, qforest=qforest, cal=cal, width=width, height=height,
+        self._pipe = pipeline(cfg=cfg, qforest=qforest, cal=cal, width=width, height=height,
                               build=build)
         self._regs = Registers(registers(cfg, build, width, height), addr_width=8)
         members = {

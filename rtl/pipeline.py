@@ -190,6 +190,9 @@ class Pipeline(wiring.Component):
         One cycle when a frame's first pixel enters / its first result leaves.
     """
 
+    #: Submodules that are the Pipeline's own control logic, not stages.
+    CONTROLLERS = ("threshold", "banks", "border", "validity")
+
     def __init__(self, *, cfg: Config, qforest: QuantForest, cal=None, width: int,
                  height: int, build: Build = BUILDS["default"]):
         if build.frame_store not in ("onchip", "ddr"):
