@@ -189,6 +189,29 @@ def test_core_verilator_testbench(seed, stall):
     assert len(res.figures["out_sof"]) == n and res.latency > 0
 
 
+#: The fast build's form on the small configuration: the spatial stage in four folded
+#: lanes (``spatial_cycles`` below ``ns``: 2.5 cycles/pixel), three forest lanes of two
+#: walkers, one node-memory bank, the DDR frame store.
+QUICK_FAST = QUICK.replace(name="quick-fast", spatial_cycles=3, walkers=2, lanes=3,
+                           forest_banks=1, frame_store="ddr", debug=True)
+
+
+@pytest.mark.parametrize("seed", [None, 7], ids=["no-stall", "random-stall"])
+def test_core_verilator_testbench_fast_form(seed):
+    """The core with the fast build's spatial lanes and forest lanes, in the
+    Verilator-only testbench: the same beats the model gives."""
+    cfg, forest = small_forest()
+    frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
+    exe = core_exe(cfg, forest, QUICK_FAST, 40, 32, "core-exe-small-quick-fast")
+    n = len(frames)
+    res = runner.run_core_exe(exe, frames, n * 40 * 32, seed=seed, run_name=f"s{seed}")
+    want, _ = expected_results(cfg, forest, frames, True)
+    check(cfg, QUICK_FAST, {"beats": [f"{int(v):x}" for v in res.tdata],
+                            "tuser": res.tuser.astype(int).tolist(),
+                            "tlast": res.tlast.astype(int).tolist()}, want, (32, 40), n)
+    assert len(res.figures["out_sof"]) == n and res.latency > 0
+
+
 @pytest.mark.parametrize("seed", [None, 7], ids=["no-stall", "random-stall"])
 def test_core_verilator_testbench_ddr(seed):
     """The DDR frame-store build in the Verilator-only testbench, with its AXI4 memory

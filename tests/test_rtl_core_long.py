@@ -80,7 +80,8 @@ def test_army(build_name, w, h):
         want_ttc.append(ttc_mod.global_ttc(r.ttc, cfg))
         gt.append(float(seq.ttc[k0 + k]))
     record_beats(compared)
-    assert got_ttc == want_ttc
+    # (NaN where no pixel of the frame is valid: a frame barely larger than the margins)
+    assert np.array_equal(got_ttc, want_ttc, equal_nan=True), (got_ttc, want_ttc)
     if (w, h) == (build.target.width, build.target.height):     # a whole camera frame
         assert np.all(np.abs(np.array(got_ttc) - np.array(gt)) < 0.5), (got_ttc, gt)
     assert np.array_equal(res.tuser.reshape(n, -1)[:, 0], np.ones(n))
