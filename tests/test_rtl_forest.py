@@ -388,7 +388,7 @@ def test_forest_worst_case_throughput():
     every walk at the full depth: steady state three pixels per 25 cycles, as
     :func:`forest_worst_case` and ``make stages`` say, within the fast build's budget
     (amaranth.sim)."""
-    from tauflow.rtl import stages
+    from tauflow.tools import stages
     from tauflow.rtl.pipeline import BUILDS
     cfg = DEFAULT
     b = BUILDS["fast"]
@@ -420,7 +420,7 @@ def test_forest_worst_case_throughput():
 
 def test_stages_fast_build_meets_budget(capsys):
     """``make stages``: both builds meet their cycles-per-pixel budget."""
-    from tauflow.rtl import stages
+    from tauflow.tools import stages
     assert stages.main([]) == 0
     lines = [ln for ln in capsys.readouterr().out.splitlines() if " build (" in ln]
     assert len(lines) == 2 and all(ln.endswith("meets the budget") for ln in lines)

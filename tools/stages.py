@@ -17,6 +17,7 @@ import argparse
 
 from tauflow.model.config import DEFAULT, Config
 
+from tauflow.rtl.ddr_history import DdrHistory
 from tauflow.rtl.dog import DoG
 from tauflow.rtl.frame_history import FrameHistory
 from tauflow.rtl.pipeline import BUILDS
@@ -42,9 +43,12 @@ def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
          "cycles": DoG.cycles_per_pixel(cfg=cfg, mults=b.dog_mults),
          "latency": f"{DoG.min_latency(mults=b.dog_mults)} after pixel (y+r, x+r)",
          "mults": 2 * b.dog_mults, "bits": (cfg.dog_size - 1) * width * cfg.fx.pixel.width},
-        {"stage": "frame history + temporal Gabor", "setting": f"mults={b.temporal_mults}",
+        {"stage": f"frame history ({b.frame_store}) + temporal Gabor",
+         "setting": f"mults={b.temporal_mults}",
          "cycles": tg.cycles, "latency": str(tg.latency), "mults": tg.multipliers,
-         "bits": FrameHistory.memory_bits(cfg=cfg, width=width, height=height)},
+         "bits": (DdrHistory(cfg=cfg, width=width, height=height).buffer_bits()
+                  if b.frame_store == "ddr"
+                  else FrameHistory.memory_bits(cfg=cfg, width=width, height=height))},
         {"stage": "spatial energies (both channels)", "setting": f"cycles={b.spatial_cycles}",
          "cycles": sp.cycles_per_pixel(cfg=cfg, cycles=b.spatial_cycles),
          "latency": "data-dependent (line windows)",
