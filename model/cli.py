@@ -161,21 +161,37 @@ def cmd_ablate(args) -> int:
     return 0
 
 
-# --- bench -----------------------------------------------------------------------------
+# --- bench ---------------------------------------------------------------------------
+def _rate(results, n: int) -> tuple[float, float]:
+    """(frames/s, seconds) over ``n`` results after the first (which fills the window)."""
+    next(results)
+    t0 = time.perf_counter()
+    k = sum(1 for _, _ in zip(range(n), results))
+    dt = time.perf_counter() - t0
+    return k / dt, dt
+
+
 def cmd_bench(args) -> int:
     from .sequences import translation
     from .data import eval_image
 
     cfg = DEFAULT
     model = _model(args, cfg)
-    frames = translation(eval_image("Army"), 2.0, 1.0, cfg.nt + args.frames).frames
-    it = model.run(frames)
-    next(it)  # fill the window
-    t0 = time.perf_counter()
-    n = sum(1 for _ in it)
-    dt = time.perf_counter() - t0
-    print(f"{args.model} model: {n / dt:.3f} frames/s at {frames.shape[2]}x{frames.shape[1]} "
-          f"(steady state, {n} frames, {dt:.1f} s)")
+    n_ref = 0 if args.no_reference else args.reference_frames
+    n = 0 if args.reference else args.frames
+    frames = translation(eval_image("Army"), 2.0, 1.0, cfg.nt + max(n, n_ref)).frames
+    size = f"{frames.shape[2]}x{frames.shape[1]}"
+    line = f"{args.model} model:"
+    if n:
+        rate, dt = _rate(model.run(frames, jobs=args.jobs), n)
+        line += f" {rate:.3f} frames/s at {size} (streaming, steady state, {n} frames, {dt:.1f} s)"
+    if n_ref:
+        ref, dt = _rate(model.run_reference(frames), n_ref)
+        line += (f"{';' if n else ''} reference (direct form) {ref:.3f} frames/s"
+                 f"{'' if n else ' at ' + size} ({n_ref} frames, {dt:.1f} s)")
+        if n:
+            line += f"; {rate / ref:.1f}x"
+    print(line)
     return 0
 
 
@@ -190,7 +206,8 @@ def _run_user(args, kind: str) -> int:
     if kind == "ttc":
         cfg = cfg.replace(fps=args.fps)
         model.cfg = cfg
-    frames = tio.read_frames(args.frames, min_frames=cfg.nt)
+    frames = tio.read_frames(args.frames, min_frames=cfg.nt,
+                             warn=lambda m: print(f"tauflow: warning: {m}", file=sys.stderr))
     out = Path(args.out)
     if out.suffix != ".npz":
         raise UsageError(f"--out must name a .npz file, got {out}")
@@ -208,10 +225,12 @@ def _run_user(args, kind: str) -> int:
         else:
             valid = r.div_valid
             rows["ttc"].append(r.ttc.astype(np.float32))
-            from .ttc import heat_value
+            from .ttc import global_ttc, heat_value
             vals = heat_value(r.ttc, cfg)[valid]
             if args.overlay:
-                overlay.append(tio.heat_rgb(frames[r.frame], r.ttc, cfg.ttc_min, cfg.ttc_max))
+                overlay.append(tio.overlay_frame(frames[r.frame], r.ttc, cfg.ttc_min,
+                                                 cfg.ttc_max, global_ttc(r.ttc, cfg),
+                                                 label=f"frame {r.frame}"))
         rows["valid"].append(valid)
         if args.json:
             print(json.dumps({"frame": r.frame, "valid_fraction": float(valid.mean()),
@@ -328,8 +347,15 @@ def build_parser() -> argparse.ArgumentParser:
     common(sp)
     sp.set_defaults(func=cmd_fixed)
 
-    sp = sub.add_parser("bench", help="frames per second of the model at 320x240")
-    sp.add_argument("--frames", type=int, default=5)
+    sp = sub.add_parser("bench", help="frames per second of the model at 320x240, "
+                                      "streaming and (same run) the direct reference form")
+    sp.add_argument("--frames", type=int, default=20, help="frames timed (streaming)")
+    sp.add_argument("--reference-frames", type=int, default=2,
+                    help="frames timed through the reference (direct form)")
+    g = sp.add_mutually_exclusive_group()
+    g.add_argument("--reference", action="store_true", help="time the reference only")
+    g.add_argument("--no-reference", action="store_true", help="skip the reference")
+    sp.add_argument("--jobs", type=int, help="threads (default: up to 2)")
     common(sp, jobs=False)
     sp.set_defaults(func=cmd_bench)
 

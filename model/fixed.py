@@ -34,7 +34,9 @@ Stages (``s`` the rounding shift of each, :func:`shifts`):
    non-positive divergence, ``INVALID`` where smoothing is invalid.
 
 Float64 matrix products are used for the integer filters (fast), and
-:func:`~tauflow.model.fixedpoint.to_int` checks every one is an exact integer;
+:func:`~tauflow.model.fixedpoint.to_int` checks every one is an exact integer (the
+streaming form, :mod:`~tauflow.model.stream`, computes the same stages as banded
+products and checks them the same way; ``run_reference`` runs these stage functions);
 :func:`bounds` proves that every accumulator stays below ``2**47`` (a DSP48E1 P
 register) and hence below ``2**53`` (exact in float64).
 """
@@ -504,8 +506,21 @@ class FixedModel:
         self._thr = energy_threshold_code(cfg)
         self.cal = calibration_of(forest, cfg)
 
+    is_fixed = True
+
     def dog(self, frame: np.ndarray) -> np.ndarray:
         return dog(frame, self.cfg)
+
+    def stream_taps(self) -> dict:
+        """The integer taps, shifts and energy threshold code, for
+        :mod:`~tauflow.model.stream` (keys as ``FloatModel.stream_taps``, and ``shifts``)."""
+        tp = taps(self.cfg)
+        return {"dog": (tp.dog1, tp.dog2), "gauss": tp.gauss, "gabor_re": tp.gabor_re,
+                "gabor_im": tp.gabor_im, "temporal_re": tp.temporal_re,
+                "temporal_im": tp.temporal_im, "threshold": self._thr,
+                "shifts": shifts(self.cfg)}
+
+    inside = FloatModel.inside
 
     def energies(self, dogs, rows=None, cols=None):
         re, im = temporal(dogs, self.cfg)
@@ -518,21 +533,24 @@ class FixedModel:
             f = np.concatenate([f, g], axis=-1)
         return f, total
 
-    def speed_codes(self, own, other):
+    def speed_codes(self, own, other, reference: bool = False):
+        """``reference``: the NumPy walk (``QuantForest.traverse``) instead of the
+        compiled one (the same integer comparisons)."""
         f, total = self.inputs(own, other)
-        leaves, _ = self.qforest.traverse(f.reshape(-1, f.shape[-1]))
+        x = f.reshape(-1, f.shape[-1])
+        leaves = self.qforest.traverse(x)[0] if reference else self.qforest.leaves_fast(x)
         v = saturate(shift_add(leaves.sum(axis=0), self._terms), self.cfg.fx.flow)
         return v.reshape(total.shape), total >= self._thr
 
-    def flow_codes(self, dogs, rows=None, cols=None):
+    def flow_codes(self, dogs, rows=None, cols=None, reference: bool = False):
         ex, ey = self.energies(dogs, rows, cols)
-        vx, ok_x = self.speed_codes(ex, ey)
-        vy, ok_y = self.speed_codes(ey, ex)
+        vx, ok_x = self.speed_codes(ex, ey, reference)
+        vy, ok_y = self.speed_codes(ey, ex, reference)
         inside = inside_mask(self.cfg, dogs.shape[-2:], rows, cols)
         return vx, vy, ok_x & inside, ok_y & inside
 
-    def flow_from_dogs(self, dogs, rows=None, cols=None):
-        vx, vy, ox, oy = self.flow_codes(dogs, rows, cols)
+    def flow_from_dogs(self, dogs, rows=None, cols=None, reference: bool = False):
+        vx, vy, ox, oy = self.flow_codes(dogs, rows, cols, reference)
         lsb = self.cfg.fx.flow.lsb
         return vx * lsb, vy * lsb, ox, oy
 
@@ -557,7 +575,9 @@ class FixedModel:
         return self.from_codes(index, to_int(np.asarray(vx) * scale),
                                to_int(np.asarray(vy) * scale), valid_x, valid_y)
 
-    def window_result(self, index: int, dogs: np.ndarray) -> FrameResult:
-        return self.from_codes(index, *self.flow_codes(dogs))
+    def window_result(self, index: int, dogs: np.ndarray, reference: bool = False) -> FrameResult:
+        return self.from_codes(index, *self.flow_codes(dogs, reference=reference))
 
+    stream = FloatModel.stream
     run = FloatModel.run
+    run_reference = FloatModel.run_reference

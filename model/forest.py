@@ -13,6 +13,9 @@ Forest file (``.npz``, ``format = "tauflow-forest"``, ``version = 1``)
 The same trees serve both channels (the vertical channel's features are the horizontal
 ones of the transposed image).  ``Forest.predict`` walks the trees level by level exactly
 as scikit-learn does (float32 features), so it reproduces ``RandomForestRegressor``.
+:class:`CompiledTrees` makes the same walk with scikit-learn's compiled tree code (the
+streaming models' path, :func:`Forest.predict_fast`); ``Forest.predict`` stays as the
+reference it is tested against.
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ import numpy as np
 
 from .config import Config
 
-__all__ = ["Forest", "FORMAT", "VERSION", "default_forest_path", "load_default"]
+__all__ = ["Forest", "CompiledTrees", "FORMAT", "VERSION", "default_forest_path",
+           "load_default"]
 
 FORMAT = "tauflow-forest"
 VERSION = 1
@@ -33,6 +37,44 @@ VERSION = 1
 
 class ForestError(ValueError):
     """A forest file that is not one, or does not fit the configuration."""
+
+
+class CompiledTrees:
+    """The trees as scikit-learn ``Tree`` objects, walked by its compiled code.
+
+    ``feature`` (-1 at a leaf), ``threshold`` (float64), ``left``, ``right``: ``(T, N)``
+    node arrays in the forest file's layout; ``n_nodes`` per tree.  :meth:`apply` goes
+    left when ``float32(x[feature]) <= threshold`` (the comparison scikit-learn and
+    :meth:`Forest.leaf_index` make; a NaN feature goes right in both), so it returns
+    :meth:`Forest.leaf_index`'s node indices.  Integer feature codes and thresholds
+    below ``2**24`` in magnitude (the fixed-point model's 24-bit words) are exact in
+    float32 and float64, so the same walk serves :class:`~tauflow.model.nodemem.QuantForest`.
+    """
+
+    def __init__(self, feature, threshold, left, right, n_nodes, n_features: int):
+        from sklearn.tree._tree import NODE_DTYPE, TREE_LEAF, TREE_UNDEFINED, Tree
+
+        self.trees = []
+        for t in range(len(n_nodes)):
+            n = int(n_nodes[t])
+            split = np.asarray(feature[t, :n]) >= 0
+            nodes = np.zeros(n, dtype=NODE_DTYPE)
+            nodes["left_child"] = np.where(split, left[t, :n], TREE_LEAF)
+            nodes["right_child"] = np.where(split, right[t, :n], TREE_LEAF)
+            nodes["feature"] = np.where(split, feature[t, :n], TREE_UNDEFINED)
+            nodes["threshold"] = np.where(split, np.asarray(threshold[t, :n], np.float64),
+                                          float(TREE_UNDEFINED))
+            tree = Tree(int(n_features), np.array([1], dtype=np.intp), 1)
+            tree.__setstate__({"max_depth": n, "node_count": n, "nodes": nodes,
+                               "values": np.zeros((n, 1, 1))})
+            self.trees.append(tree)
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """``(T, n)`` leaf node of each tree for the rows of ``x`` ``(n, features)``."""
+        x = np.asarray(x, dtype=np.float32)
+        if not x.shape[0]:
+            return np.zeros((len(self.trees), 0), dtype=np.int64)
+        return np.stack([t.apply(x) for t in self.trees])
 
 
 @dataclass
@@ -89,6 +131,20 @@ class Forest:
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         return self.tree_values(x).mean(axis=0)
+
+    def compiled(self) -> CompiledTrees:
+        """The trees for scikit-learn's compiled walk (built once per forest)."""
+        c = self.__dict__.get("_compiled")
+        if c is None:
+            c = self.__dict__["_compiled"] = CompiledTrees(
+                self.feature, self.threshold, self.left, self.right, self.n_nodes,
+                self.config.n_inputs)
+        return c
+
+    def predict_fast(self, x: np.ndarray) -> np.ndarray:
+        """:meth:`predict`, bit for bit, by the compiled walk (about 8x faster)."""
+        node = self.compiled().apply(x)
+        return self.value[np.arange(self.n_trees)[:, None], node].mean(axis=0)
 
     # --- conversion and files ------------------------------------------------------
     @classmethod

@@ -125,6 +125,28 @@ class QuantForest:
             depth += split
         return self.leaf[t, node], depth
 
+    def compiled(self):
+        """The trees for scikit-learn's compiled walk
+        (:class:`~tauflow.model.forest.CompiledTrees`; built once)."""
+        c = self.__dict__.get("_compiled")
+        if c is None:
+            from .forest import CompiledTrees
+            c = self.__dict__["_compiled"] = CompiledTrees(
+                self.feature, self.threshold, self.left, self.right, self.n_nodes,
+                self.config.n_inputs)
+        return c
+
+    def leaves_fast(self, x: np.ndarray) -> np.ndarray:
+        """:meth:`traverse`'s leaf codes ``(T, n)`` by the compiled walk: the same
+        integer comparisons (feature codes and thresholds are 24-bit words, exact in
+        float32 and float64)."""
+        lim = 1 << 24
+        if x.size and (int(x.max()) > lim or int(x.min()) < -lim
+                       or np.abs(self.threshold).max() > lim):
+            raise OverflowError("feature words beyond 24 bits are not exact in float32")
+        node = self.compiled().apply(x)
+        return self.leaf[np.arange(self.n_trees)[:, None], node]
+
     # --- memory image ----------------------------------------------------------------
     def words(self) -> list[list[int]]:
         """Node words of each tree (Python ints, ``node_word_bits`` wide)."""

@@ -2,8 +2,11 @@
 
 ``FloatModel.run(frames)`` is the streaming form: it yields one :class:`FrameResult`
 per input frame once ``nt`` frames have arrived, belonging to the newest frame of its
-window.  ``FloatModel.flow_window`` computes the flow of one ``nt``-frame window at
-chosen pixels (what the evaluation uses).
+window (by a :class:`~tauflow.model.stream.Stream`: each frame's work done once, banded
+filters, threads).  ``FloatModel.run_reference`` is the direct form it is tested
+against (each window's energies by the stage functions of :mod:`~tauflow.model.energy`,
+the forest walked in NumPy).  ``FloatModel.flow_window`` computes the flow of one
+``nt``-frame window at chosen pixels (what the evaluation uses).
 """
 
 from __future__ import annotations
@@ -111,30 +114,53 @@ class FloatModel:
         self._weights = voting_weights(cfg) if method == "voting" else None
         self.cal = calibration_of(forest, cfg)
 
+    is_fixed = False
+
     # --- stages ------------------------------------------------------------------
     def dog(self, frame: np.ndarray) -> np.ndarray:
         return energy.dog(energy.to_float(frame), self.cfg)
+
+    def stream_taps(self) -> dict:
+        """The filters, for :mod:`~tauflow.model.stream`: DoG Gaussians, spatial Gauss,
+        Gabor real and imaginary parts (``(len(fs), ns)``), temporal taps (``(len(ft_pos),
+        nt)``), the energy threshold."""
+        cfg = self.cfg
+        return {"dog": cfg.dog_taps, "gauss": cfg.gauss_s_taps,
+                "gabor_re": cfg.gabor_s_taps.real, "gabor_im": cfg.gabor_s_taps.imag,
+                "temporal_re": cfg.temporal_taps.real, "temporal_im": cfg.temporal_taps.imag,
+                "threshold": cfg.energy_threshold}
+
+    def inside(self, shape) -> np.ndarray:
+        """:func:`inside_mask` of a whole frame."""
+        return inside_mask(self.cfg, shape)
+
+    def vote(self, e: np.ndarray) -> np.ndarray:
+        """Eq. (6) for rows of energies ``(n, n_features)``."""
+        return vote(e, self.cfg, self._weights)
 
     def energies(self, dogs: np.ndarray, rows=None, cols=None):
         """Raw energies ``(ex, ey)`` of both channels, ``(n_features, R, C)``."""
         it = energy.temporal(dogs, self.cfg)
         return energy.spatial_energy(it, self.cfg, rows, cols)
 
-    def speed(self, e: np.ndarray, other: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def speed(self, e: np.ndarray, other: np.ndarray,
+              reference: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Speed and validity of one channel from its ``(n_features, R, C)`` energies
-        (``other``: the orthogonal channel's)."""
+        (``other``: the orthogonal channel's).  ``reference``: the NumPy forest walk
+        (``Forest.predict``) instead of the compiled one (the same results)."""
         feats, total = energy.forest_inputs(e, other, self.cfg)
         shape = total.shape
         if self.method == "voting":
             v = vote(np.moveaxis(e, 0, -1).reshape(-1, e.shape[0]), self.cfg, self._weights)
         else:
-            v = self.forest.predict(feats.reshape(-1, feats.shape[-1]))
+            predict = self.forest.predict if reference else self.forest.predict_fast
+            v = predict(feats.reshape(-1, feats.shape[-1]))
         return v.reshape(shape), total >= self.cfg.energy_threshold
 
-    def flow_from_dogs(self, dogs, rows=None, cols=None):
+    def flow_from_dogs(self, dogs, rows=None, cols=None, reference: bool = False):
         ex, ey = self.energies(dogs, rows, cols)
-        vx, ok_x = self.speed(ex, ey)
-        vy, ok_y = self.speed(ey, ex)
+        vx, ok_x = self.speed(ex, ey, reference)
+        vy, ok_y = self.speed(ey, ex, reference)
         inside = inside_mask(self.cfg, dogs.shape[-2:], rows, cols)
         return vx, vy, ok_x & inside, ok_y & inside
 
@@ -152,18 +178,38 @@ class FloatModel:
         t = ttc.ttc_seconds(div_s, valid, self.cfg, self.cal)
         return FrameResult(index, vx, vy, valid_x, valid_y, div, ok, div_s, valid, t)
 
-    def window_result(self, index: int, dogs: np.ndarray) -> FrameResult:
+    def window_result(self, index: int, dogs: np.ndarray, reference: bool = False) -> FrameResult:
         """The :class:`FrameResult` of a full window of DoG frames."""
-        return self.from_flow(index, *self.flow_from_dogs(dogs))
+        return self.from_flow(index, *self.flow_from_dogs(dogs, reference=reference))
 
-    def run(self, frames, progress=None, every: int = 1):
+    def stream(self, jobs: int | None = None, keep_energies: bool = False):
+        """A :class:`~tauflow.model.stream.Stream`: push frames one at a time."""
+        from .stream import Stream
+        return Stream(self, jobs, keep_energies)
+
+    def run(self, frames, progress=None, every: int = 1, jobs: int | None = None):
         """Yield a :class:`FrameResult` for each frame from the ``nt``-th on (every
-        ``every``-th of them only, when set)."""
+        ``every``-th of them only, when set), one frame at a time through a
+        :class:`~tauflow.model.stream.Stream` (``jobs`` threads)."""
+        nt = self.cfg.nt
+        with self.stream(jobs) as s:
+            for k, f in enumerate(frames):
+                res = s.push(f, compute=k >= nt - 1 and (k - nt + 1) % every == 0)
+                if res is not None:
+                    if progress is not None:
+                        progress(k)
+                    yield res
+
+    def run_reference(self, frames, progress=None, every: int = 1):
+        """:meth:`run` by the direct form: each window's DoG frames stacked and filtered
+        by the stage functions (dense filter matrices), the forest walked in NumPy.
+        The previous implementation, kept as the reference of the tests and of
+        ``tauflow bench``."""
         window = deque(maxlen=self.cfg.nt)
         for k, f in enumerate(frames):
             window.append(self.dog(f))
             if len(window) == self.cfg.nt and (k - self.cfg.nt + 1) % every == 0:
-                res = self.window_result(k, np.stack(window))
+                res = self.window_result(k, np.stack(window), reference=True)
                 if progress is not None:
                     progress(k)
                 yield res

@@ -92,7 +92,72 @@ def test_flow_and_ttc_outputs(tmp_path):
     with np.load(tmp_path / "ttc.npz") as z:
         assert z["ttc"].shape == (2, 96, 104)
         assert np.isnan(z["ttc"][~z["valid"]]).all()
-    assert len(list((tmp_path / "ov").glob("*.png"))) == 2
+    pngs = sorted((tmp_path / "ov").glob("*.png"))
+    assert len(pngs) == 2
+    # the heat map, a colour bar at its right and the global TTC under it
+    ov = np.asarray(Image.open(pngs[0]))
+    assert ov.shape[0] > 96 and ov.shape[1] > 104 and ov.shape[2] == 3
+
+
+def test_overlay_colour_bar_and_global_ttc():
+    from tauflow.model.io import overlay_frame
+    frame = np.full((120, 160), 100, np.uint8)
+    t = np.full((120, 160), 2.0)
+    a = overlay_frame(frame, t, 0.5, 5.0, 2.0, label="frame 7")
+    b = overlay_frame(frame, t, 0.5, 5.0, 4.25, label="frame 7")
+    c = overlay_frame(frame, t, 0.5, 5.0, float("nan"))
+    assert a.shape == b.shape and a.shape[0] > 120 and a.shape[1] > 160
+    assert np.array_equal(a[:120, :160], b[:120, :160])       # the same heat map
+    assert not np.array_equal(a[120:], b[120:])               # another number under it
+    assert not np.array_equal(a[120:], c[120:])
+    bar = a[:120, 160:].reshape(-1, 3).astype(int)
+    red = (bar[:, 0] > 150) & (bar[:, 2] < 80)
+    blue = (bar[:, 2] > 150) & (bar[:, 0] < 80)
+    assert red.sum() > 20 and blue.sum() > 20
+    rows_red = np.nonzero(((a[:120, 160:, 0] > 150) & (a[:120, 160:, 2] < 80)).any(1))[0]
+    rows_blue = np.nonzero(((a[:120, 160:, 2] > 150) & (a[:120, 160:, 0] < 80)).any(1))[0]
+    assert rows_red.mean() > rows_blue.mean()                 # short (red) at the bottom
+    dark = (a[120:] < 60).all(axis=2)
+    assert dark.sum() > 30                                    # the caption's text
+
+
+def test_folder_skips_files_that_are_not_images(tmp_path):
+    d = _frames(tmp_path / "seq", DEFAULT.nt)
+    (d / "README.md").write_text("# my frames\n")
+    r = run("flow", d, "--out", tmp_path / "o.npz", "--quiet")
+    assert r.returncode == 0, r.stderr
+    warn = [ln for ln in r.stderr.splitlines() if ln.startswith("tauflow: warning:")]
+    assert len(warn) == 1 and "README.md" in warn[0] and "not an image" in warn[0]
+    assert "Traceback" not in r.stderr
+    (tmp_path / "none").mkdir()
+    (tmp_path / "none" / "notes.txt").write_text("x")
+    _one_line_error(run("flow", tmp_path / "none", "--out", tmp_path / "o.npz"))
+
+
+def test_frame_files_read_by_content_and_signed_numbers(tmp_path):
+    """Barron's sequences name frames ``nasa.-9 .. nasa.27`` (Sun raster, no suffix)."""
+    from tauflow.model.io import read_frames
+    d = tmp_path / "nasa"
+    d.mkdir()
+    for k in range(-3, 12):
+        Image.fromarray(np.full((8, 10), 100 + k, np.uint8)).save(d / f"nasa.{k}", format="PNG")
+    (d / "README.txt").write_text("data")
+    seen = []
+    frames = read_frames([str(d)], warn=seen.append)
+    assert frames[:, 0, 0].tolist() == [100 + k for k in range(-3, 12)]
+    assert len(seen) == 1 and "README.txt" in seen[0]
+    # a '-' that is no sign keeps the plain order
+    e = tmp_path / "plain"
+    e.mkdir()
+    for k in range(1, 12):
+        Image.fromarray(np.full((8, 10), k, np.uint8)).save(e / f"frame-{k:02d}.png")
+    assert read_frames([str(e)])[:, 0, 0].tolist() == list(range(1, 12))
+
+
+def test_bench_prints_the_rate(tmp_path):
+    r = run("bench", "--frames", "1", "--no-reference")
+    assert r.returncode == 0, r.stderr
+    assert "float model:" in r.stdout and "frames/s at 320x240" in r.stdout
 
 
 # imageio-ffmpeg leaves its ffmpeg subprocess's pipe objects to the garbage collector,

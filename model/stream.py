@@ -1,0 +1,483 @@
+"""The streaming form of the float and fixed-point models: one frame in, its result out.
+
+:class:`Stream` (``model.stream()``; ``model.run`` uses one) keeps the state a camera
+stream needs and does each input frame's work once:
+
+* the frame's DoG, once, into a ring of the last ``nt`` DoG frames;
+* the temporal Gabor of the window: one matrix product of the ring with the taps put in
+  ring order (no window is copied or re-filtered);
+* the spatial filters as *banded* matrix products: a 1-D FIR of ``L`` taps along an axis
+  becomes, per block of ``B`` outputs, one product with a ``(B + L - 1) x B`` Toeplitz
+  block (all filters of a bank side by side), at BLAS speed and ``(B + L - 1) / L``
+  times the multiplications of the direct form, instead of the reference's full
+  ``H x H`` and ``W x W`` matrices (8x and 6x the direct form's);
+* each complex spatial filter as the four real products the hardware uses
+  (``P_rr, P_ri, P_ir, P_ii`` give both signs of ``fT``), ``fT = 0`` without its zero
+  imaginary part;
+* features and the forest walk per block of rows, on ``jobs`` threads (BLAS, NumPy's
+  large-array loops and scikit-learn's tree walk release the GIL), the forest by
+  scikit-learn's compiled tree code (:class:`~tauflow.model.forest.CompiledTrees`).
+
+The fixed-point stream computes exactly what :mod:`~tauflow.model.fixed`'s stage
+functions compute: every product is of integers held in float64, every accumulator
+below ``2**47`` (:func:`~tauflow.model.fixed.bounds`), so every sum is exact in any
+order; each filter output is checked integral (:func:`_integral`, as
+:func:`~tauflow.model.fixedpoint.to_int` does), then rounded half up and saturated in
+float64 (exact on integers below ``2**53``).  The float stream differs from the
+reference only by the order of floating-point additions (and ``|z|^2`` formed as
+``re^2 + im^2``, not ``abs(z)**2``).  ``tests/test_model_stream.py``
+holds both to the direct (reference) path: equal for the fixed model, within 1e-9 for
+the float model, from the first window of a stream and after :meth:`Stream.reset`.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+from functools import lru_cache
+
+import numpy as np
+
+from .config import Config, Fmt
+from .fixedpoint import log2_table, saturate, shift_add
+
+__all__ = ["Stream", "band_matrix", "filter_last", "filter_first", "log2_fixed_f64",
+           "BLOCK"]
+
+#: Outputs per Toeplitz block (rows for filters along the first axis, columns along the
+#: last); 24 against 41 taps: 1.56x the direct multiplications, large enough products.
+BLOCK = 24
+
+
+def _blocks(n: int, b: int) -> int:
+    return -(-n // b)
+
+
+def band_matrix(taps, b: int) -> np.ndarray:
+    """``(K, b, F)``, ``K = b + L - 1``: ``M[m, j, f] = taps[f][j + 2r - m]`` (zero where
+    that is no tap), ``r = L // 2``.  With ``xp[i] = x[i - r]`` (``x`` zero-padded by
+    ``r``), ``sum_m xp[n0 + m] M[m, j, f] = sum_k taps[f][k] x[n0 + j - (k - r)]``: the
+    convolution of :func:`~tauflow.model.energy.conv_matrix` at output ``n0 + j``."""
+    taps = np.atleast_2d(np.asarray(taps, dtype=np.float64))
+    f, L = taps.shape
+    r = L // 2
+    k = b + L - 1
+    q = np.arange(b)[None, :] + 2 * r - np.arange(k)[:, None]
+    ok = (q >= 0) & (q < L)
+    m = np.zeros((k, b, f))
+    m[ok] = taps[:, q[ok]].T
+    return m
+
+
+def filter_last(xp: np.ndarray, m: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """FIR bank along the last axis: ``xp`` ``(R, nb * b + L - 1)`` (zero-padded by
+    ``r`` on the left, to the block multiple and ``r`` more on the right), ``m`` from
+    :func:`band_matrix`; ``out`` ``(R, nb, b * F)``: output ``j * b + i`` of filter
+    ``f`` at ``out[:, j, i * F + f]``."""
+    k, b, f = m.shape
+    m2 = m.reshape(k, b * f)
+    for j in range(out.shape[1]):
+        np.matmul(xp[:, j * b: j * b + k], m2, out=out[:, j])
+    return out
+
+
+def filter_first(xp: np.ndarray, m: np.ndarray, out: np.ndarray, blocks=None) -> np.ndarray:
+    """FIR bank along the first axis: ``xp`` ``(nb * b + L - 1, C)`` padded as in
+    :func:`filter_last`; ``out`` ``(nb, F * b, C)``: output row ``j * b + i`` of filter
+    ``f`` at ``out[j, f * b + i]``.  ``blocks``: only these blocks."""
+    k, b, f = m.shape
+    ml = _left(m)
+    for j in range(out.shape[0]) if blocks is None else blocks:
+        np.matmul(ml, xp[j * b: j * b + k], out=out[j])
+    return out
+
+
+def _left(m: np.ndarray) -> np.ndarray:
+    k, b, f = m.shape
+    return np.ascontiguousarray(m.transpose(2, 1, 0).reshape(f * b, k))
+
+
+_scratch = threading.local()
+
+
+def _integral(v: np.ndarray) -> np.ndarray:
+    """``v`` unchanged after checking every element is an exact integer (an exact
+    float64 product of integers), as :func:`~tauflow.model.fixedpoint.to_int` does
+    (into per-thread scratch buffers: two passes, no allocation)."""
+    n = v.size
+    buf = getattr(_scratch, "buf", None)
+    if buf is None or buf.size < n:
+        buf = _scratch.buf = np.empty(n)
+        _scratch.eq = np.empty(n, bool)
+    f = buf[:n].reshape(v.shape)
+    eq = _scratch.eq[:n].reshape(v.shape)
+    np.floor(v, out=f)
+    if not np.equal(f, v, out=eq).all():
+        raise ArithmeticError("a product that should be an exact integer is not")
+    return v
+
+
+def _round_sat(v: np.ndarray, s: int, fmt: Fmt) -> np.ndarray:
+    """In place: :func:`~tauflow.model.fixedpoint.round_shift` then ``saturate``, on
+    integer-valued float64 (exact below ``2**53``: a power-of-two scale and a floor)."""
+    if s > 0:
+        v += 2.0 ** (s - 1)
+        v *= 2.0 ** -s
+        np.floor(v, out=v)
+    elif s < 0:
+        v *= 2.0 ** -s
+    np.clip(v, fmt.min, fmt.max, out=v)
+    return v
+
+
+@lru_cache(maxsize=8)
+def _log2_bits_table(mantissa: int, frac: int) -> np.ndarray:
+    t = log2_table(mantissa, frac)
+    e = np.arange(53, dtype=np.int64)
+    return ((e[:, None] << frac) + t[None, :]).ravel()
+
+
+def log2_fixed_f64(x: np.ndarray, mantissa: int, frac: int) -> np.ndarray:
+    """:func:`~tauflow.model.fixedpoint.log2_fixed` of integer-valued float64 codes
+    below ``2**52``, read from the float's bits: its exponent is the leading-one
+    position and the top ``mantissa`` bits of its fraction are the bits after the
+    leading one, truncated (both exact: an integer below ``2**53`` is exact in float64)."""
+    b = np.maximum(x, 1.0).view(np.int64) >> (52 - mantissa)
+    b -= 1023 << mantissa
+    return _log2_bits_table(mantissa, frac)[b]
+
+
+def _jobs(jobs) -> int:
+    return max(1, min(2, os.cpu_count() or 1) if jobs is None else int(jobs))
+
+
+class _Blas1:
+    """Context: BLAS on one thread while our own threads share the cores."""
+
+    _ctl = None
+
+    def __enter__(self):
+        if _Blas1._ctl is None:
+            from threadpoolctl import ThreadpoolController
+            _Blas1._ctl = ThreadpoolController()
+        self._lim = _Blas1._ctl.limit(limits=1, user_api="blas")
+        return self
+
+    def __exit__(self, *exc):
+        self._lim.restore_original_limits()
+        return False
+
+
+class _Channel:
+    """One channel's spatial stage: Gauss along the last axis of its temporal signals,
+    then the Gabor bank along the first.  The vertical channel sees the frame as it is
+    (``(h, S, w)``: Gauss(x), Gabor(y)); the horizontal one sees it transposed
+    (``(w, S, h)``: Gauss(y), Gabor(x)), so that both Gabor banks are products from the
+    left, whose outputs run along whole lines."""
+
+    def __init__(self, eng, n1: int, n2: int):
+        b, L, S = BLOCK, eng.cfg.ns, eng.S
+        self.eng, self.n1, self.n2 = eng, n1, n2
+        self.r = r = L // 2
+        self.nb1, self.nb2 = _blocks(n1, b), _blocks(n2, b)
+        #: temporal signals, padded along the Gauss axis
+        self.t = np.zeros((n1, S, self.nb2 * b + L - 1))
+        #: Gauss outputs, padded along the Gabor axis
+        self.mid = np.zeros((self.nb1 * b + L - 1, S, self.nb2 * b))
+        self.feat = np.empty((eng.own, n1, n2), np.float32)
+        self.speed = np.empty((n1, n2), np.int64 if eng.fixed else np.float64)
+        self.ok = np.empty((n1, n2), bool)
+        #: the energies of the last window, when the stream keeps them
+        self.energy = np.empty((2 * eng.c + 1, eng.nfs, n1, n2)) if eng.keep else None
+
+    def interior(self) -> np.ndarray:
+        return self.t[:, :, self.r:self.r + self.n2]
+
+    def gauss_block(self, j: int) -> None:
+        b, e = BLOCK, self.eng
+        r0, r1 = j * b, min(self.n1, j * b + b)
+        out = self.mid[self.r + r0: self.r + r1].reshape((r1 - r0) * e.S, self.nb2, b)
+        filter_last(self.t[r0:r1].reshape(-1, self.t.shape[2]), e.mg, out)
+        if e.fixed:
+            _round_sat(_integral(out), e.sh["spatial_mid"], e.cfg.fx.spatial_mid)
+
+    def gabor_block(self, j: int) -> None:
+        """Gabor bank, energies, features (and, unless the channels are crossed, speed)
+        of lines ``j * BLOCK ..``."""
+        b, e = BLOCK, self.eng
+        c, n, S = e.c, e.nfs, e.S
+        r0, r1 = j * b, min(self.n1, j * b + b)
+        nr, n2 = r1 - r0, self.n2
+        p = np.empty((2 * n * b, self.mid.shape[1] * self.mid.shape[2]))
+        np.matmul(e.mgbl, self.mid[r0: r0 + b + 2 * self.r].reshape(b + 2 * self.r, -1), out=p)
+        if e.fixed:
+            _integral(p)
+        p = p.reshape(2 * n, b, S, -1)
+        en = np.empty((2 * c + 1, n, nr, n2))
+        e.energies(p[:, :nr, :, :n2], en)
+        if self.energy is not None:
+            self.energy[:, :, r0:r1] = en
+        en = en.reshape(e.nf, -1)
+        x = self.feat[:, r0:r1].reshape(e.own, -1)
+        total = e.features(en, x)
+        self.ok[r0:r1] = (total >= e.thr).reshape(nr, n2)
+        if not e.cfg.cross_channel:
+            self.speed[r0:r1] = e.speed(x.T, en).reshape(nr, n2)
+
+
+class _Engine:
+    """Buffers and filter matrices of one model for one frame size."""
+
+    def __init__(self, model, shape, keep: bool = False):
+        cfg: Config = model.cfg
+        self.model, self.cfg, self.keep = model, cfg, keep
+        self.fixed = bool(model.is_fixed)
+        self.h, self.w = h, w = shape
+        b = BLOCK
+        c = cfg.ft_count
+        self.c, self.nfs, self.nt = c, len(cfg.fs), cfg.nt
+        self.S = 2 * c + 1                                # real signals: re 0..c, im 1..c
+        self.nf = cfg.n_features
+        self.own = cfg.n_inputs // (2 if cfg.cross_channel else 1)
+        tp = model.stream_taps()
+        dog_taps, gauss, gr, gi = tp["dog"], tp["gauss"], tp["gabor_re"], tp["gabor_im"]
+        # window order (oldest first): the taps reversed (y[n] = sum h[k] x[n - k])
+        wre, wim = tp["temporal_re"][:, ::-1], tp["temporal_im"][:, ::-1]
+        self.thr = tp["threshold"]
+        self.sh = tp.get("shifts")
+        if self.fixed and cfg.fx.feature.width > 25:
+            raise ValueError("feature words beyond 25 bits are not exact in float32")
+        if model.method == "forest":   # built here, not by two threads at once
+            (model.qforest if self.fixed else model.forest).compiled()
+        # Window taps, rows = the S real signals, columns = window index (oldest first).
+        self.wwin = np.ascontiguousarray(np.vstack([wre, wim[1:]]), dtype=np.float64)
+        # --- DoG: vertical g1, g2 then horizontal --------------------------------------
+        ld = cfg.dog_size
+        self.rd = rd = ld // 2
+        self.nbh_d, self.nbw_d = _blocks(h, b), _blocks(w, b)
+        self.md_v = band_matrix(np.stack(dog_taps), b)
+        self.md_h = [band_matrix(t, b) for t in dog_taps]
+        self.dpad = np.zeros((self.nbh_d * b + ld - 1, w))
+        self.dmid = np.zeros((2, h, self.nbw_d * b + ld - 1))
+        self.dv = np.empty((self.nbh_d, 2 * b, w))
+        self.dh = np.empty((2, h, self.nbw_d, b))
+        # --- rings of DoG frames, as the frame and transposed --------------------------------
+        self.ring = np.zeros((h, self.nt, w))
+        self.ring_t = np.zeros((w, self.nt, h))
+        self.count = 0
+        # --- spatial ---------------------------------------------------------------------
+        self.mg = band_matrix(gauss, b)                            # (K, b, 1)
+        self.mgbl = _left(band_matrix(np.concatenate([gr, gi]), b))  # gr_s, then gi_s
+        self.vert = _Channel(self, h, w)
+        self.horiz = _Channel(self, w, h)
+        self.inside = None
+
+    # --- per frame -----------------------------------------------------------------------
+    def dog(self, frame: np.ndarray) -> np.ndarray:
+        h, w, rd = self.h, self.w, self.rd
+        if self.fixed:
+            self.dpad[rd:rd + h] = frame
+        else:
+            np.divide(frame, 255.0, out=self.dpad[rd:rd + h])
+        filter_first(self.dpad, self.md_v, self.dv)
+        b = BLOCK
+        v = self.dv.reshape(self.nbh_d, 2, b, w).transpose(1, 0, 2, 3).reshape(2, -1, w)[:, :h]
+        if self.fixed:
+            _round_sat(_integral(v), self.sh["dog_mid"], self.cfg.fx.dog_mid)
+        self.dmid[:, :, rd:rd + w] = v
+        for g in (0, 1):
+            filter_last(self.dmid[g], self.md_h[g], self.dh[g].reshape(h, self.nbw_d, b))
+        hh = self.dh.reshape(2, h, -1)[:, :, :w]
+        d = hh[0] - hh[1]
+        if self.fixed:
+            _integral(hh)
+            _round_sat(d, self.sh["dog"], self.cfg.fx.dog)
+        return d
+
+    def push(self, frame) -> None:
+        """The frame's DoG into the rings."""
+        d = self.dog(frame)
+        q = self.count % self.nt
+        self.ring[:, q] = d
+        self.ring_t[:, q] = d.T
+        self.count += 1
+
+    def temporal(self) -> None:
+        """Temporal Gabor of the rings' window: each channel's S real signals."""
+        nt, n = self.nt, self.count
+        perm = self.wwin[:, (np.arange(nt) - n) % nt]     # column q: ring slot q
+        for ring, ch in ((self.ring, self.vert), (self.ring_t, self.horiz)):
+            t = ch.interior()
+            np.matmul(perm, ring, out=t)
+            if self.fixed:
+                _round_sat(_integral(t), self.sh["temporal"], self.cfg.fx.temporal)
+
+    def energies(self, p: np.ndarray, e: np.ndarray) -> None:
+        """Energies ``e`` ``(2c+1, nfs, rows, n2)`` (feature-major) from the products
+        ``p`` ``(2 nfs, rows, S, n2)`` (filter ``gr`` then ``gi`` of each fS; signal)."""
+        c, n = self.c, self.nfs
+
+        def sig(k, s):                                    # (c or 1, nfs, rows, n2)
+            return p[k:k + n, :, s].transpose(2, 0, 1, 3) if isinstance(s, slice) else p[k:k + n, :, s]
+
+        rr, ri = sig(0, slice(1, c + 1)), sig(n, slice(1, c + 1))
+        ir, ii = sig(0, slice(c + 1, None)), sig(n, slice(c + 1, None))
+        if self.fixed:
+            fx, sh = self.cfg.fx, self.sh["spatial"]
+
+            def sq(v):
+                return np.square(_round_sat(v, sh, fx.spatial), out=v)
+        else:
+            def sq(v):
+                return np.square(v, out=v)
+        for out, a, op, b_, c_, op2, d_ in ((e[c + 1:], rr, np.subtract, ii, ri, np.add, ir),
+                                            (e[c - 1::-1], rr, np.add, ii, ir, np.subtract, ri)):
+            sq(op(a, b_, out=out))
+            out += sq(op2(c_, d_))
+        z = e[c]                                          # fT = 0: no imaginary part
+        np.copyto(z, sig(0, 0))
+        sq(z)
+        z += sq(sig(n, 0).copy())
+
+    def features(self, e: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """One channel's own forest inputs into ``x`` ``(n_own, n)`` (float32) from
+        energies ``e`` ``(n_features, n)``; returns the channel totals."""
+        cfg, nf = self.cfg, self.nf
+        c, n = self.c, self.nfs
+        total = e.sum(axis=0)
+        if self.fixed:
+            fx = cfg.fx
+            lo, hi = fx.feature.min, fx.feature.max
+            log = log2_fixed_f64(e, fx.log_mantissa, fx.log_frac)
+            if cfg.feature == "normalized":
+                log_t = log2_fixed_f64(total, fx.log_mantissa, fx.log_frac)
+                np.clip(np.subtract(log, log_t[None]), lo, hi, out=x[:nf], casting="unsafe")
+            else:
+                np.clip(np.floor(e * 2.0 ** -fx.raw_shift), lo, hi, out=x[:nf],
+                        casting="unsafe")
+            if cfg.opponent:
+                lg = log.reshape(2 * c + 1, n, -1)
+                np.clip((lg[c + 1:] - lg[c - 1::-1]).reshape(c * n, -1), lo, hi,
+                        out=x[nf:nf + c * n], casting="unsafe")
+            return total
+        from .energy import RAW_SCALE
+        tiny = np.finfo(np.float64).tiny
+        log = None
+        if cfg.feature == "normalized" or cfg.opponent:
+            log = np.log2(np.maximum(e, tiny))
+        if cfg.feature == "normalized":
+            np.subtract(log, np.log2(np.maximum(total, tiny))[None], out=x[:nf],
+                        casting="same_kind")
+        else:
+            np.multiply(e, RAW_SCALE, out=x[:nf], casting="same_kind")
+        if cfg.opponent:
+            lg = log.reshape(2 * c + 1, n, -1)
+            np.subtract(lg[c + 1:], lg[c - 1::-1], out=x[nf:nf + c * n].reshape(c, n, -1),
+                        casting="same_kind")
+        return total
+
+    def speed(self, x: np.ndarray, e: np.ndarray):
+        """Speeds (codes for the fixed model) of the rows of ``x`` ``(n, n_inputs)``
+        (``e``: energies ``(n_features, n)``, for voting)."""
+        m = self.model
+        if self.fixed:
+            qf = m.qforest
+            node = qf.compiled().apply(x)
+            leaves = qf.leaf[np.arange(qf.n_trees)[:, None], node]
+            return saturate(shift_add(leaves.sum(axis=0), m._terms), self.cfg.fx.flow)
+        if m.method == "voting":
+            return m.vote(e.T)
+        f = m.forest
+        node = f.compiled().apply(x)
+        return f.value[np.arange(f.n_trees)[:, None], node].mean(axis=0)
+
+    def crossed_block(self, ch: "_Channel", other: "_Channel", j: int) -> None:
+        """Speed of lines ``j * BLOCK ..`` of ``ch`` from both channels' features."""
+        b = BLOCK
+        r0, r1 = j * b, min(ch.n1, j * b + b)
+        x = np.concatenate([ch.feat[:, r0:r1], other.feat[:, :, r0:r1].transpose(0, 2, 1)])
+        ch.speed[r0:r1] = self.speed(x.reshape(x.shape[0], -1).T, None).reshape(r1 - r0, -1)
+
+    def flow(self, pool):
+        """``(vx, vy, valid_x, valid_y)`` of the rings' window (codes for the fixed model)."""
+        self.temporal()
+        v, hz = self.vert, self.horiz
+        run = (lambda f, it: [f(a) for a in it]) if pool is None else (
+            lambda f, it: list(pool.map(f, it)))
+        tasks = [(ch, j) for ch in (v, hz) for j in range(ch.nb1)]
+        run(lambda t: t[0].gauss_block(t[1]), tasks)
+        run(lambda t: t[0].gabor_block(t[1]), tasks)
+        if self.cfg.cross_channel:
+            run(lambda t: self.crossed_block(t[0], hz if t[0] is v else v, t[1]), tasks)
+        if self.inside is None:
+            self.inside = self.model.inside((self.h, self.w))
+        return (hz.speed.T.copy(), v.speed.copy(), hz.ok.T & self.inside, v.ok & self.inside)
+
+
+class Stream:
+    """A camera stream through ``model`` (:class:`~tauflow.model.pipeline.FloatModel` or
+    :class:`~tauflow.model.fixed.FixedModel`): :meth:`push` one frame, get the
+    :class:`~tauflow.model.pipeline.FrameResult` of the window it completes (``None``
+    for the first ``nt - 1`` frames, or when ``compute`` is false).  ``frame`` of a
+    result counts frames since the start or the last :meth:`reset`.  ``jobs``: threads
+    (default: up to 2, the cores of the machine).
+    """
+
+    def __init__(self, model, jobs: int | None = None, keep_energies: bool = False):
+        self.model = model
+        self.jobs = _jobs(jobs)
+        self.keep = keep_energies
+        self._engine = None
+        self._pool = None
+
+    def energies(self):
+        """``(ex, ey)``, each ``(n_features, H, W)``: the last window's energies (as
+        ``model.energies`` gives them), when made with ``keep_energies``."""
+        e = self._engine
+        if e is None or not self.keep or e.count < e.nt:
+            raise ValueError("no energies kept (keep_energies, and a full window, needed)")
+        ex = e.horiz.energy.reshape(e.nf, e.w, e.h).transpose(0, 2, 1)
+        return ex, e.vert.energy.reshape(e.nf, e.h, e.w)
+
+    @property
+    def count(self) -> int:
+        return 0 if self._engine is None else self._engine.count
+
+    def reset(self) -> None:
+        """Forget the frames seen: the next frame starts a new sequence (any size)."""
+        self._engine = None
+
+    def push(self, frame, compute: bool = True):
+        frame = np.asarray(frame)
+        if frame.ndim != 2:
+            raise ValueError(f"a frame is a 2-D gray image, got shape {frame.shape}")
+        e = self._engine
+        if e is None or e.cfg is not self.model.cfg or (e.h, e.w) != frame.shape:
+            e = self._engine = _Engine(self.model, frame.shape, self.keep)
+        if self.jobs > 1 and self._pool is None:
+            self._pool = ThreadPoolExecutor(self.jobs, thread_name_prefix="tauflow-stream")
+        # The products are many and small: BLAS's own threads cost more than they give
+        # (measured), so BLAS runs on one thread and the row blocks on ``jobs``.
+        with _Blas1():
+            e.push(frame)
+            if e.count < e.nt or not compute:
+                return None
+            res = e.flow(self._pool if self.jobs > 1 else None)
+        index = e.count - 1
+        m = self.model
+        if e.fixed:
+            return m.from_codes(index, *res)
+        return m.from_flow(index, *res)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
