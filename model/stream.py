@@ -149,7 +149,13 @@ def log2_fixed_f64(x: np.ndarray, mantissa: int, frac: int) -> np.ndarray:
 
 
 def _jobs(jobs) -> int:
-    return max(1, min(2, os.cpu_count() or 1) if jobs is None else int(jobs))
+    """``jobs``, or by default the cores (at most 2) within the BLAS thread limit in
+    force: 1 in a joblib worker process, which shares the cores with its siblings."""
+    if jobs is not None:
+        return max(1, int(jobs))
+    from threadpoolctl import threadpool_info
+    limits = [i["num_threads"] for i in threadpool_info() if i.get("user_api") == "blas"]
+    return max(1, min([2, os.cpu_count() or 1, *limits]))
 
 
 class _Blas1:
@@ -421,7 +427,7 @@ class Stream:
     :class:`~tauflow.model.pipeline.FrameResult` of the window it completes (``None``
     for the first ``nt - 1`` frames, or when ``compute`` is false).  ``frame`` of a
     result counts frames since the start or the last :meth:`reset`.  ``jobs``: threads
-    (default: up to 2, the cores of the machine).
+    (default: up to 2, the cores of the machine, 1 inside a joblib worker).
     """
 
     def __init__(self, model, jobs: int | None = None, keep_energies: bool = False):
