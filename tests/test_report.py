@@ -303,3 +303,15 @@ def test_sweep_outputs(tmp_path):
     assert md.count("\n| a |") == 1 and "0.3100" in md
     render.sweep_plots(res, tmp_path)
     assert (tmp_path / "sweep_accuracy.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize("module", ["tauflow.tools.report", "tauflow.tools.emit",
+                                    "tauflow.tools.stages"])
+def test_tools_run_as_commands(module):
+    """The Makefile's ``python -m`` entry points answer (``--help``: usage, exit 0)."""
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-m", module, "--help"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith(f"usage: python -m {module}")

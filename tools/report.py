@@ -292,7 +292,9 @@ def sweep(*, out: Path, width: int = 320, height: int = 240, store: str = "ddr",
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tauflow.tools.report", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", nargs="?", default="report", choices=["report", "sweep"])
+    p.add_argument("what", nargs="?", default="report", choices=["report", "sweep", "throughput"],
+                   help="report (default), sweep, or throughput: simulate each of --builds at "
+                        "its target size only (no synthesis)")
     p.add_argument("--out", default="build/report",
                    help="output folder (default build/report, under the current folder)")
     p.add_argument("--synth", choices=["stages", "full"], default=DEFAULT_ROUTE,
@@ -316,7 +318,21 @@ def main(argv=None) -> int:
     out = Path(a.out)
     t0 = time.monotonic()
     try:
-        if a.what == "sweep":
+        if a.what == "throughput":
+            from tauflow.model.config import DEFAULT
+            from tauflow.model.forest import load_default
+            from tauflow.rtl.pipeline import BUILDS
+            forest = load_default(DEFAULT)
+            for n in (x for x in a.builds.split(",") if x):
+                b = BUILDS[n]
+                w, h = b.target.width, b.target.height
+                r = simulate(DEFAULT, forest, b, w, h, frames=a.frames)
+                cpf = sum(r["cycles_per_frame"]) / len(r["cycles_per_frame"])
+                print(f"build {n} {w}x{h}: {r['cycles_per_pixel']:.3f} cycles/pixel over "
+                      f"{len(r['cycles_per_frame'])} whole frames ({a.frames} simulated), "
+                      f"{b.clock_mhz * 1e6 / cpf:.1f} fps at {b.clock_mhz:g} MHz (target "
+                      f"{b.target.fps:g}); latency {r['latency_cycles']:,} cycles")
+        elif a.what == "sweep":
             from tauflow.model.evaluate import EVAL_IMAGES
             imgs = list(EVAL_IMAGES[: a.images]) if a.images else None
             res = sweep(out=out, images=imgs, timeout=a.timeout, reference=Path(a.reference))
@@ -337,3 +353,7 @@ def main(argv=None) -> int:
         print(f"tauflow report: {e}", file=sys.stderr)
         return 2
     return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
