@@ -126,8 +126,8 @@ def run_cocotb(config, width, height, cycles, stall, re, im, *, seed=1, cls=Spat
                             layout_in=temporal_layout(cfg), layout_out=energy_layout(cfg),
                             inputs=temporal_columns(re, im), stall_in=stall, stall_out=stall,
                             seed=seed, scale=math.ceil(cyc),
-                            timeout_cycles=20 * cyc * (re[:, 0].size
-                                                       + 2 * cfg.ns * width) + 5000)
+                            timeout_cycles=math.ceil(20 * cyc * (re[:, 0].size
+                                                                 + 2 * cfg.ns * width)) + 5000)
     check(res.out, re, im, cfg)
     return res, cyc
 
@@ -307,7 +307,7 @@ def test_laned_amaranth_throughput():
 FOLDED_SETS = [  # (config, width, height, cycles): the full configuration builds in ~1 min
     pytest.param("small", 12, 8, 0, id="small-12x8"),
     pytest.param("default", 6, 4, 44, id="default-6x4-c44"),
-    pytest.param("small", 12, 8, 3, id="small-12x8-4lanes"),
+    pytest.param("small", 12, 8, 3, id="small-12x8-4lanes", marks=_SLOW),
     pytest.param("default", 8, 4, 11, id="default-8x4-4lanes", marks=_SLOW),
 ]
 
