@@ -51,6 +51,17 @@ class CompiledTrees:
     float32 and float64, so the same walk serves :class:`~tauflow.model.nodemem.QuantForest`.
     """
 
+    @classmethod
+    def of(cls, trees) -> "CompiledTrees":
+        """The compiled walk of ``trees`` (a :class:`Forest` or a
+        :class:`~tauflow.model.nodemem.QuantForest`), built once and kept on it."""
+        c = trees.__dict__.get("_compiled")
+        if c is None:
+            c = trees.__dict__["_compiled"] = cls(
+                trees.feature, trees.threshold, trees.left, trees.right, trees.n_nodes,
+                trees.config.n_inputs)
+        return c
+
     def __init__(self, feature, threshold, left, right, n_nodes, n_features: int):
         from sklearn.tree._tree import NODE_DTYPE, TREE_LEAF, TREE_UNDEFINED, Tree
 
@@ -134,12 +145,7 @@ class Forest:
 
     def compiled(self) -> CompiledTrees:
         """The trees for scikit-learn's compiled walk (built once per forest)."""
-        c = self.__dict__.get("_compiled")
-        if c is None:
-            c = self.__dict__["_compiled"] = CompiledTrees(
-                self.feature, self.threshold, self.left, self.right, self.n_nodes,
-                self.config.n_inputs)
-        return c
+        return CompiledTrees.of(self)
 
     def predict_fast(self, x: np.ndarray) -> np.ndarray:
         """:meth:`predict`, bit for bit, by the compiled walk (about 8x faster)."""

@@ -128,13 +128,8 @@ class QuantForest:
     def compiled(self):
         """The trees for scikit-learn's compiled walk
         (:class:`~tauflow.model.forest.CompiledTrees`; built once)."""
-        c = self.__dict__.get("_compiled")
-        if c is None:
-            from .forest import CompiledTrees
-            c = self.__dict__["_compiled"] = CompiledTrees(
-                self.feature, self.threshold, self.left, self.right, self.n_nodes,
-                self.config.n_inputs)
-        return c
+        from .forest import CompiledTrees
+        return CompiledTrees.of(self)
 
     def leaves_fast(self, x: np.ndarray) -> np.ndarray:
         """:meth:`traverse`'s leaf codes ``(T, n)`` by the compiled walk: the same
