@@ -191,7 +191,7 @@ class Pipeline(wiring.Component):
     """
 
     #: Submodules that are the Pipeline's own control logic, not stages.
-    CONTROLLERS = ("threshold", "banks", "border", "validity")
+    CONTROLLERS = ("thr_latch", "banks", "border", "validity")
 
     def __init__(self, *, cfg: Config, qforest: QuantForest, cal=None, width: int,
                  height: int, build: Build = BUILDS["default"]):
@@ -290,7 +290,7 @@ class Pipeline(wiring.Component):
         wiring.connect(m, sp.o, sp_reg.i)
         wiring.connect(m, sp_reg.o, ft.i)
         wiring.connect(m, ft.o, fo.i)
-        m.submodules.threshold = thr = FrameLatch(Features.threshold_shape(cfg),
+        m.submodules.thr_latch = thr = FrameLatch(Features.threshold_shape(cfg),
                                                   init=fixed.energy_threshold_code(cfg))
         m.d.comb += [thr.i.eq(self.threshold),
                      thr.sof_take.eq(ft.i.valid & ft.i.ready & ft.i.payload.sof),
