@@ -2,24 +2,20 @@
 
 from __future__ import annotations
 
-from amaranth.hdl import Cat, Const, Module, Signal, signed, unsigned
+from amaranth.hdl import Cat, Module, Signal, signed, unsigned
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
-from tauflow.model import fixed
 from tauflow.model.config import Config
-from tauflow.model.nodemem import QuantForest, node_word_bits
+from tauflow.model.nodemem import QuantForest
 
 from .axi_lite import AxiLiteSignature, Reg, Registers
 from .axis import AxiStreamSignature
+from .framer import FrameError
 from .pipeline import BUILDS, Build, Pipeline
+from .regmap import ADDR_WIDTH, ID, VERSION, core_map
 
 __all__ = ["Core", "ID", "VERSION", "registers", "out_layout", "out_bytes"]
-
-#: ``ID`` register: ASCII "TauF".
-ID = 0x54617546
-#: ``VERSION`` register: major << 16 | minor.
-VERSION = (0 << 16) | 1
 
 
 def _bytes(width: int) -> int:
@@ -46,43 +42,9 @@ def out_bytes(cfg: Config, debug: bool) -> int:
 
 
 def registers(cfg: Config, build: Build, width: int, height: int) -> list[Reg]:
-    """The AXI4-Lite register map (byte offsets); ``make verilog`` writes it out."""
-    thr = Pipeline.threshold_bits(cfg)
-    word = node_word_bits(cfg)
-    code = fixed.energy_threshold_code(cfg)
-    return [
-        Reg("ID", 0x00, "ro", 32, doc='ASCII "TauF" (0x54617546)'),
-        Reg("VERSION", 0x04, "ro", 32, doc="major << 16 | minor"),
-        Reg("FRAME_SIZE", 0x08, "ro", 32, doc="core frame: width | height << 16"),
-        Reg("BUILD", 0x0C, "ro", 32,
-            doc="nt | n_trees << 8 | downsample << 16 | ddr << 20 | debug << 21 | "
-                "ttc code bits << 24"),
-        Reg("THRESHOLD_LO", 0x10, "rw", 32, init=code & 0xFFFF_FFFF,
-            doc=f"energy threshold code, bits 31..0 (unsigned, {thr} bits, the totals' "
-                "format); change between frames"),
-        Reg("THRESHOLD_HI", 0x14, "rw", max(1, thr - 32), init=code >> 32,
-            doc="energy threshold code, bits above 31"),
-        Reg("STATUS", 0x18, "w1c", 6,
-            doc="sticky: short line | long line << 1 | early sof << 2 | stray pixels << 3"
-                " | frame-store bus error << 4 | forest write dropped << 5; write 1 to clear"),
-        Reg("FRAMES_IN", 0x1C, "ro", 32, doc="frames begun at the input since reset"),
-        Reg("FRAMES_OUT", 0x20, "ro", 32, doc="frames begun at the output since reset"),
-        Reg("MALFORMED", 0x24, "ro", 32, doc="malformations found since reset"),
-        Reg("FOREST_ADDR", 0x28, "rw", 32,
-            doc="node memory write address: node | tree << 16"),
-        Reg("FOREST_DATA_LO", 0x2C, "rw", 32, doc="node word bits 31..0"),
-        Reg("FOREST_DATA_HI", 0x30, "wo", max(1, word - 32),
-            doc=f"node word bits {word - 1}..32; writing it writes the {word}-bit word "
-                + ("into the inactive bank if FOREST_STATUS.writable, else drops it "
-                   "(STATUS bit 5)" if build.forest_banks == 2
-                   else "(write only while no video streams)")),
-        Reg("FOREST_CTRL", 0x34, "wo", 1,
-            doc="write 1: commit; the inactive bank (the forest written) becomes active at "
-                "the first pixel of the next frame (FOREST_STATUS.pending until then)"),
-        Reg("FOREST_STATUS", 0x38, "ro", 4,
-            doc="commit pending | active bank << 1 | writable << 2 | overrun << 3 (sticky "
-                "until reset: a walk cut after max_depth + 1 levels, corrupt forest, leaf 0)"),
-    ]
+    """The AXI4-Lite register table of the core's register block: that of the register
+    description :func:`~.regmap.core_map` (which depends on ``cfg`` only)."""
+    return core_map(cfg).regs()
 
 
 class Core(wiring.Component):
@@ -112,7 +74,8 @@ class Core(wiring.Component):
         Results (:func:`out_layout`), one beat per pixel of the core's frame, raster
         order, ``tuser[0]`` on the first, ``tlast`` at the end of each line.
     s_axil : In(AxiLiteSignature(addr_width=8))
-        Control and status (:func:`registers`); unmapped addresses answer SLVERR.
+        Control and status (the register description :func:`~.regmap.core_map`);
+        unmapped addresses answer SLVERR.
     m_axi : Out(Axi4Signature), only with ``frame_store="ddr"``
         The frame history in external memory (:class:`~.ddr_history.DdrHistory`).
     """
@@ -144,11 +107,12 @@ class Core(wiring.Component):
         self._width, self._height = width, height
         self._pipe = pipeline(cfg=cfg, qforest=qforest, cal=cal, width=width, height=height,
                               build=build)
-        self._regs = Registers(registers(cfg, build, width, height), addr_width=8)
+        self._map = core_map(cfg)
+        self._regs = Registers(self._map.regs(), addr_width=ADDR_WIDTH)
         members = {
             "s_axis": In(AxiStreamSignature(data_width=8)),
             "m_axis": Out(AxiStreamSignature(data_width=8 * out_bytes(cfg, build.debug))),
-            "s_axil": In(AxiLiteSignature(addr_width=8)),
+            "s_axil": In(AxiLiteSignature(addr_width=ADDR_WIDTH)),
         }
         if build.frame_store == "ddr":
             members["m_axi"] = Out(self._pipe.signature.members["m_axi"].signature)
@@ -179,13 +143,21 @@ class Core(wiring.Component):
         if b.frame_store == "ddr":
             wiring.connect(m, p.m_axi, wiring.flipped(self.m_axi))
 
+        # Every register word through its fields (the register description).
+        reg = {d.name: data.View(d.layout(), getattr(r, d.name if d.access != "w1c"
+                                                    else f"{d.name}_set"))
+               for d in self._map}
         # Read-only information.
+        major, minor = VERSION
         m.d.comb += [
-            r.ID.eq(ID), r.VERSION.eq(VERSION),
-            r.FRAME_SIZE.eq(self._width | (self._height << 16)),
-            r.BUILD.eq(cfg.nt | (cfg.n_trees << 8) | (b.downsample << 16)
-                       | (int(b.frame_store == "ddr") << 20) | (int(b.debug) << 21)
-                       | (cfg.fx.ttc_code_bits << 24)),
+            reg["ID"].id.eq(ID), reg["VERSION"].major.eq(major),
+            reg["VERSION"].minor.eq(minor),
+            reg["FRAME_SIZE"].width.eq(self._width), reg["FRAME_SIZE"].height.eq(self._height),
+            reg["BUILD"].nt.eq(cfg.nt), reg["BUILD"].n_trees.eq(cfg.n_trees),
+            reg["BUILD"].downsample.eq(b.downsample),
+            reg["BUILD"].ddr.eq(int(b.frame_store == "ddr")),
+            reg["BUILD"].debug.eq(int(b.debug)),
+            reg["BUILD"].ttc_code_bits.eq(cfg.fx.ttc_code_bits),
         ]
         # Status.
         frames_in, frames_out, malformed = Signal(32), Signal(32), Signal(32)
@@ -193,21 +165,27 @@ class Core(wiring.Component):
             m.d.sync += frames_in.eq(frames_in + 1)
         with m.If(p.frame_out):
             m.d.sync += frames_out.eq(frames_out + 1)
-        err = p.frame_error.as_value()
-        with m.If(err != 0):
+        err = p.frame_error
+        with m.If(err.as_value() != 0):
             m.d.sync += malformed.eq(malformed + 1)
-        ddr_err = p.ddr_error if b.frame_store == "ddr" else Const(0, 1)
-        m.d.comb += [r.FRAMES_IN.eq(frames_in), r.FRAMES_OUT.eq(frames_out),
-                     r.MALFORMED.eq(malformed),
-                     r.STATUS_set.eq(Cat(err, ddr_err, p.forest_dropped)),
-                     r.FOREST_STATUS.eq(Cat(p.forest_pending, p.forest_bank,
-                                            p.forest_writable, p.forest_overrun))]
+        status = reg["STATUS"]
+        for e in FrameError:
+            m.d.comb += status[e.name.lower()].eq((err.as_value() & e.value) != 0)
+        if b.frame_store == "ddr":
+            m.d.comb += status.bus_error.eq(p.ddr_error)
+        fs = reg["FOREST_STATUS"]
+        m.d.comb += [reg["FRAMES_IN"].count.eq(frames_in),
+                     reg["FRAMES_OUT"].count.eq(frames_out),
+                     reg["MALFORMED"].count.eq(malformed),
+                     status.forest_dropped.eq(p.forest_dropped),
+                     fs.pending.eq(p.forest_pending), fs.bank.eq(p.forest_bank),
+                     fs.writable.eq(p.forest_writable), fs.overrun.eq(p.forest_overrun)]
         # Run-time settings.
         m.d.comb += [
-            p.threshold.eq(Cat(r.THRESHOLD_LO, r.THRESHOLD_HI)),
-            p.wr_addr.eq(r.FOREST_ADDR[:16]), p.wr_tree.eq(r.FOREST_ADDR[16:]),
-            p.wr_data.eq(Cat(r.FOREST_DATA_LO, r.FOREST_DATA_HI)),
+            p.threshold.eq(Cat(reg["THRESHOLD_LO"].code, reg["THRESHOLD_HI"].code)),
+            p.wr_addr.eq(reg["FOREST_ADDR"].node), p.wr_tree.eq(reg["FOREST_ADDR"].tree),
+            p.wr_data.eq(Cat(reg["FOREST_DATA_LO"].bits, reg["FOREST_DATA_HI"].bits)),
             p.wr_en.eq(r.FOREST_DATA_HI_we),
-            p.forest_commit.eq(r.FOREST_CTRL_we & r.FOREST_CTRL[0]),
+            p.forest_commit.eq(r.FOREST_CTRL_we & reg["FOREST_CTRL"].commit),
         ]
         return m

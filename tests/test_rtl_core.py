@@ -19,8 +19,8 @@ import pytest
 
 from tauflow.model import fixed, train
 from tauflow.model.fixed import FixedModel
-from tauflow.rtl import core as core_mod
-from tauflow.rtl.core import ID, Core, out_layout, registers
+from tauflow.rtl.core import ID, VERSION, Core, out_layout, registers
+from tauflow.rtl.regmap import core_map
 from tauflow.sim import runner
 from tauflow.sim.stalls import STALLS, pattern
 
@@ -112,7 +112,10 @@ def test_core_looming(pause):
     regs = res["regs"]
     n = len(frames)
     assert regs[str(off["ID"])] == [ID, 0]
-    assert regs[str(off["FRAME_SIZE"])] == [40 | 32 << 16, 0]
+    rmap = core_map(cfg)
+    assert rmap["FRAME_SIZE"].decode(regs[str(off["FRAME_SIZE"])][0]) == {"width": 40,
+                                                                         "height": 32}
+    assert regs[str(off["FRAME_SIZE"])][1] == 0
     assert regs[str(off["FRAMES_IN"])] == [n, 0] and regs[str(off["FRAMES_OUT"])] == [n, 0]
     assert regs[str(off["STATUS"])] == [0, 0] and regs[str(off["MALFORMED"])] == [0, 0]
     assert regs[str(off["THRESHOLD_LO"])][0] == fixed.energy_threshold_code(cfg) & 0xFFFFFFFF
@@ -130,7 +133,7 @@ def test_core_ddr_frame_store(pause):
     res, want, shape, off = run_core(cfg, forest, frames, build, pause=pause, seed=11)
     check(cfg, build, res, want, shape, len(frames))
     assert res["regs"][str(off["STATUS"])] == [0, 0]
-    assert res["regs"][str(off["BUILD"])][0] >> 20 & 1 == 1
+    assert core_map(cfg)["BUILD"].decode(res["regs"][str(off["BUILD"])][0])["ddr"] == 1
 
 
 def test_core_translation_threshold():
@@ -155,7 +158,7 @@ def test_core_register_map_documented():
     text = register_map(registers(cfg, QUICK, 40, 32))
     for r in registers(cfg, QUICK, 40, 32):
         assert r.name in text
-    assert core_mod.VERSION >> 16 == 0
+    assert VERSION[0] == 0
 
 
 def test_core_lint():
@@ -295,7 +298,8 @@ def test_core_malformed_frames():
     regs = res["regs"]
     assert regs[str(off["FRAMES_IN"])][0] == n and regs[str(off["FRAMES_OUT"])][0] == n
     from tauflow.rtl.framer import FrameError as E
-    assert regs[str(off["STATUS"])][0] == (E.SHORT_LINE | E.LONG_LINE | E.EARLY_SOF | E.STRAY).value
+    status = core_map(cfg)["STATUS"].decode(regs[str(off["STATUS"])][0])
+    assert status == {e.name.lower(): 1 for e in E} | {"bus_error": 0, "forest_dropped": 0}
     assert regs[str(off["MALFORMED"])][0] == len(errors)
 
 
@@ -422,7 +426,9 @@ def test_core_forest_rewritten_while_streaming():
     assert "both" not in which, "the two forests should differ on every frame"
     assert first in (cfg.nt + 1, cfg.nt + 2), f"switch at frame {first}"
     regs = res["regs"]
-    status = regs[str(off["STATUS"])][0]
-    assert status == 0, f"STATUS {status:#x} (bit 5: a node word was dropped)"
-    assert regs[str(off["FOREST_STATUS"])][0] & 0b1011 == 0b0010   # bank 1, no overrun
+    rmap = core_map(cfg)
+    status = rmap["STATUS"].decode(regs[str(off["STATUS"])][0])
+    assert not any(status.values()), f"STATUS {status}"
+    fs = rmap["FOREST_STATUS"].decode(regs[str(off["FOREST_STATUS"])][0])
+    assert (fs["pending"], fs["bank"], fs["overrun"]) == (0, 1, 0)
     assert all(r[2] == 0 for r in res["resps"])

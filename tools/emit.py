@@ -9,7 +9,10 @@ paper's parameters, the shipped forest and its TTC calibration) at 320 x 240:
   ``forest.json``; the same format the AXI4-Lite write port loads at run time);
 - ``ttc_boundaries.hex``: the TTC table's divergence boundaries (``cfg.fx.div`` codes,
   two's complement), table index order;
-- ``core.md``: parameters, ports, stream formats and the register map.
+- ``core.md``: parameters, ports, stream formats and the register map (every register
+  and field, from the register description :func:`tauflow.rtl.regmap.core_map`);
+- ``regs/``: the register description's generated files (:mod:`.regs`: SystemRDL, C
+  header, Markdown and HTML documentation, IP-XACT memory map).
 """
 
 from __future__ import annotations
@@ -25,17 +28,18 @@ from tauflow.model.config import DEFAULT
 from tauflow.model.forest import ForestError, load_default
 from tauflow.model.nodemem import memory_depth, node_word_bits, write_image
 
-from tauflow.rtl.axi_lite import register_map
-from tauflow.rtl.core import ID, VERSION, Core, out_layout, registers
+from tauflow.rtl.core import ID, VERSION, Core, out_layout
 from tauflow.rtl.pipeline import BUILDS
+from tauflow.rtl.regmap import core_map
 
+from . import regs as regs_files
 from .netlist import TOP
 
 __all__ = ["emit", "main"]
 
 
 
-def _datasheet(cfg, build, width, height, model, regs) -> str:
+def _datasheet(cfg, build, width, height, model, regmap) -> str:
     fx = cfg.fx
     lay = out_layout(cfg, build.debug)
     fields = ", ".join(f"`{n}` bits {f.offset}..{f.offset + f.width - 1}"
@@ -44,7 +48,7 @@ def _datasheet(cfg, build, width, height, model, regs) -> str:
     lines = [
         f"# {TOP}: time-to-collision core (Shi et al., Sensors 2019)",
         "",
-        f"ID 0x{ID:08x}, version {VERSION >> 16}.{VERSION & 0xFFFF}; generated "
+        f"ID 0x{ID:08x}, version {VERSION[0]}.{VERSION[1]}; generated "
         f"{time.strftime('%Y-%m-%d')} by `make verilog` (`python -m tauflow.tools.emit`).",
         "",
         "## Parameters",
@@ -81,7 +85,8 @@ def _datasheet(cfg, build, width, height, model, regs) -> str:
     ]
     if build.frame_store == "ddr":
         lines.append("- `m_axi__*`: AXI4 master to the frame history in external memory.")
-    lines += ["", "## Registers", "", register_map(regs), ""]
+    lines += ["", "## Registers", "", "Generated from the register description (C header, "
+              "SystemRDL, IP-XACT, HTML in `regs/`).", "", regmap.markdown(), ""]
     return "\n".join(lines)
 
 
@@ -109,8 +114,9 @@ def emit(out: Path, *, width: int = 320, height: int = 240, build_name: str = "d
     mask = (1 << cfg.fx.div.width) - 1
     digits = (cfg.fx.div.width + 3) // 4
     (out / "ttc_boundaries.hex").write_text("".join(f"{int(v) & mask:0{digits}x}\n" for v in b))
-    regs = registers(cfg, build, width, height)
-    (out / "core.md").write_text(_datasheet(cfg, build, width, height, model, regs))
+    regmap = core_map(cfg)
+    (out / "core.md").write_text(_datasheet(cfg, build, width, height, model, regmap))
+    regs_files.export(out / "regs", regmap)
     info = {"top": TOP, "width": width, "height": height, "build": build.name,
             "frame_store": build.frame_store, "downsample": build.downsample,
             "debug": build.debug, "verilog_bytes": len(text)}
@@ -141,7 +147,7 @@ def main(argv=None) -> int:
         return 2
     print(f"{a.out}/{TOP}.v: {info['verilog_bytes']:,} bytes ({info['build']} build, "
           f"{w}x{h}, frame store {info['frame_store']}, downsampling {info['downsample']}x); "
-          f"forest/, ttc_boundaries.hex, core.md")
+          f"forest/, ttc_boundaries.hex, core.md, regs/")
     return 0
 
 
