@@ -2,19 +2,28 @@
 with cocotbext-axi's ``AxiStreamSource`` / ``AxiStreamSink``, ``AxiLiteMaster`` and, for
 the external frame store, ``AxiRam`` (driven by ``tests/test_rtl_core.py``).
 
-Test data (:func:`tauflow.sim.runner.load_data`): ``frames`` (camera frames, uint8
+The registers are driven through the Python driver (:class:`tauflow.driver.AsyncTauflow`
+over its cocotbext-axi back end :class:`tauflow.driver.simulation.AxiLiteSim`), raw
+offsets only for the bus tests (``reads``, ``during`` ``"r"`` / ``"w"``).
+
+Test data (:func:`tauflow.sim.runner.load_data`): ``cfg`` (the core's configuration,
+``Config.describe()``), ``frames`` (camera frames, uint8
 ``(n, H, W)``), ``n_out`` (result beats awaited), ``out_bytes`` (bytes per result beat),
 ``pause`` (``"none"``, ``"periodic"`` or ``"random"``: pause generators on the video
-source, the result sink and every channel of the RAM), ``seed``, ``writes`` (register
-writes ``[offset, value]`` before the video starts), ``reads`` (offsets read after the
-last result), ``during`` (register traffic while streaming: ``[packet index, "w" or "r",
-offset, value]``, done once that packet has been taken), ``packets`` (optional: the lines to
+source, the result sink and every channel of the RAM), ``seed``, ``threshold`` (optional:
+an energy threshold code the driver sets before the video starts), ``reads`` (offsets
+read after the last result), ``during`` (register traffic while streaming: ``[packet
+index, "w" or "r", offset, value]``, or ``[packet index, "threshold", 0, code]``, or
+``[packet index, "forest", 0, 0]``: the driver loads ``forest_words`` (node words per
+tree) and commits; done once that packet has been taken), ``packets`` (optional: the lines to
 send, ``[pixels, sof]``, instead of ``frames``'), ``reset_at`` (optional: reset after
 that many packets, then send the rest), ``ram_bytes`` (0: no ``m_axi`` port).  Each line is sent as one AXI4-Stream
 packet (``tlast`` on its last pixel), ``tuser`` on the first pixel of each frame.
 
 Result (:func:`~tauflow.sim.runner.save_result`): ``beats`` (hex, one per result beat),
 ``tuser``, ``tlast`` (per beat), ``regs`` (offset -> [value, resp] of the reads),
+``driver`` (after the last result, through the driver: ``probe`` (``Info`` fields),
+``counters``, ``status``, ``forest_status``, ``threshold``),
 ``line_cycles`` (the cycle each result line arrived), ``resps`` (``[op, offset, resp]``
 of the traffic while streaming).
 """
@@ -28,6 +37,9 @@ from cocotb.triggers import ClockCycles, RisingEdge
 from cocotbext.axi import (AxiBus, AxiLiteBus, AxiLiteMaster, AxiRam, AxiStreamBus,
                            AxiStreamFrame, AxiStreamSink, AxiStreamSource)
 
+from tauflow.driver import AsyncTauflow
+from tauflow.driver.simulation import AxiLiteSim
+from tauflow.model.config import Config
 from tauflow.sim.runner import load_data, save_result
 from tauflow.sim.stalls import pattern
 from tauflow.sim.streams import clock_reset
@@ -62,6 +74,7 @@ class TB:
                                   dut.clk, dut.rst)
         self.axil = AxiLiteMaster(AxiLiteBus.from_prefix(dut, "s_axil", bus_separator="__"),
                                   dut.clk, dut.rst)
+        self.drv = AsyncTauflow(AxiLiteSim(self.axil, dut.clk), Config.from_dict(d["cfg"]))
         self.ram = None
         if d["ram_bytes"]:
             self.ram = AxiRam(AxiBus.from_prefix(dut, "m_axi", bus_separator="__"),
@@ -89,9 +102,8 @@ async def stream(dut):
     tb = TB(dut, d)
     await tb.start()
     regs = {}
-    for off, value in d["writes"]:
-        r = await tb.axil.write(int(off), int(value).to_bytes(4, "little"))
-        assert int(r.resp) == 0, f"write to 0x{off:02x} answered {r.resp}"
+    if d.get("threshold") is not None:
+        await tb.drv.set_threshold(int(d["threshold"]))
 
     frames = d["frames"]
     n, h, w = frames.shape
@@ -110,6 +122,12 @@ async def stream(dut):
                 await tb.src.wait()      # the packet's pixels have all been taken
             for op, off, value in during.get(k, ()):
                 # Register traffic while the video streams.
+                if op == "forest":
+                    await tb.drv.load_forest(d["forest_words"])
+                    continue
+                if op == "threshold":
+                    await tb.drv.set_threshold(value)
+                    continue
                 if op == "w":
                     r = await tb.axil.write(off, value.to_bytes(4, "little"))
                 else:
@@ -152,5 +170,11 @@ async def stream(dut):
     for off in d["reads"]:
         r = await tb.axil.read(int(off), 4)
         regs[str(off)] = [int.from_bytes(bytes(r.data), "little"), int(r.resp)]
+    drv = tb.drv
+    info = await drv.probe()
+    driver = {"probe": {"id": info.id, "version": list(info.version),
+                        "frame": list(info.frame), "build": info.build},
+              "counters": await drv.counters(), "status": await drv.status(),
+              "forest_status": await drv.forest_status(), "threshold": await drv.threshold()}
     save_result({"beats": [f"{v:x}" for v in beats], "tuser": tuser, "tlast": tlast,
-                 "regs": regs, "line_cycles": cyc, "resps": resps})
+                 "regs": regs, "driver": driver, "line_cycles": cyc, "resps": resps})

@@ -8,9 +8,9 @@ not exist yet is skipped) is checked for
 * no import cycle between modules: imports are read from the source with :mod:`ast`,
   those inside functions included (a cycle hidden in a function is still a cycle),
   relative imports resolved;
-* the layering ``model < rtl < sim < tools``: a package imports nothing from a package
-  above it (the golden model knows no gateware, the gateware no simulation, nothing
-  the tools).
+* the layering ``model < rtl < driver < sim < tools``: a package imports nothing from a
+  package above it (the golden model knows no gateware, the gateware no driver or
+  simulation, the driver no simulation harness, nothing the tools).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 #: Lowest first: a package may import only from packages at or below its own level.
-LAYERS = ("tauflow.model", "tauflow.rtl", "tauflow.sim", "tauflow.tools")
+LAYERS = ("tauflow.model", "tauflow.rtl", "tauflow.driver", "tauflow.sim", "tauflow.tools")
 
 
 def _package_dirs() -> dict[str, Path]:

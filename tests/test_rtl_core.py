@@ -4,7 +4,7 @@
 
 cocotb + Verilator with cocotbext-axi (``sim/test_core.py``): video in through
 ``AxiStreamSource``, results out through ``AxiStreamSink``, registers through
-``AxiLiteMaster``.  Looming and translating crops of a validation image, the small
+``AxiLiteMaster``, driven by the Python driver (``tauflow.driver``).  Looming and translating crops of a validation image, the small
 configuration, under no, periodic and random pauses; every result beat compared with
 ``FixedModel.run`` (the packing of :func:`tauflow.rtl.core.out_layout`), the framing
 (``tuser`` on the first beat of each frame, ``tlast`` closing each line), and the
@@ -20,7 +20,6 @@ import pytest
 from tauflow.model import fixed, train
 from tauflow.model.fixed import FixedModel
 from tauflow.rtl.core import ID, VERSION, Core, out_layout, registers
-from tauflow.rtl.regmap import core_map
 from tauflow.sim import runner
 from tauflow.sim.stalls import STALLS, pattern
 
@@ -47,8 +46,9 @@ def offsets(cfg, build):
     return {r.name: r.offset for r in registers(cfg, build, 1, 1)}
 
 
-def run_core(cfg, forest, frames, build, *, pause="none", seed=1, writes=(), debug_mask=True,
-             threshold_cfg=None, packets=None, reset_at=None, n_out=None, during=None):
+def run_core(cfg, forest, frames, build, *, pause="none", seed=1, threshold=None,
+             debug_mask=True, threshold_cfg=None, packets=None, reset_at=None, n_out=None,
+             during=None, forest_words=None):
     """Stream ``frames`` (or the given ``packets``, whose mended frames ``frames`` then
     are) through the core; returns the harness result, the model's expected beats for
     ``frames``, the core frame shape and the register offsets."""
@@ -57,15 +57,16 @@ def run_core(cfg, forest, frames, build, *, pause="none", seed=1, writes=(), deb
     h, w = H // f, W // f
     dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
     off = offsets(cfg, build)
-    reads = [off[k] for k in ("ID", "VERSION", "FRAME_SIZE", "BUILD", "STATUS", "FRAMES_IN",
-                              "FRAMES_OUT", "MALFORMED", "THRESHOLD_LO", "FOREST_STATUS")] + [0xFC]
+    reads = [0xFC]
     nb = out_layout(cfg, build.debug).size // 8
     ram = 0
     if build.frame_store == "ddr":
         ram = 1 << max(12, (2 * (cfg.nt - 1) * w * h - 1).bit_length())
-    data = {"frames": frames.astype(np.uint8), "n_out": n_out or n * h * w, "out_bytes": nb,
+    data = {"cfg": cfg.describe(), "frames": frames.astype(np.uint8),
+            "n_out": n_out or n * h * w, "out_bytes": nb,
             "packets": packets, "reset_at": reset_at, "during": during,
-            "pause": pause, "seed": seed, "writes": [list(x) for x in writes],
+            "pause": pause, "seed": seed, "threshold": threshold,
+            "forest_words": forest_words,
             "reads": reads, "ram_bytes": ram,
             "timeout_cycles": 2000 + 200 * n * H * W}
     rdir = runner.run(dut, name=f"core-{cfg.name}-{build.name}-{w}x{h}-{build.frame_store}"
@@ -109,17 +110,17 @@ def test_core_looming(pause):
     build = QUICK.replace(debug=True)
     res, want, shape, off = run_core(cfg, forest, frames, build, pause=pause, seed=3)
     check(cfg, build, res, want, shape, len(frames))
-    regs = res["regs"]
     n = len(frames)
-    assert regs[str(off["ID"])] == [ID, 0]
-    rmap = core_map(cfg)
-    assert rmap["FRAME_SIZE"].decode(regs[str(off["FRAME_SIZE"])][0]) == {"width": 40,
-                                                                         "height": 32}
-    assert regs[str(off["FRAME_SIZE"])][1] == 0
-    assert regs[str(off["FRAMES_IN"])] == [n, 0] and regs[str(off["FRAMES_OUT"])] == [n, 0]
-    assert regs[str(off["STATUS"])] == [0, 0] and regs[str(off["MALFORMED"])] == [0, 0]
-    assert regs[str(off["THRESHOLD_LO"])][0] == fixed.energy_threshold_code(cfg) & 0xFFFFFFFF
-    assert regs[str(0xFC)][1] == 2                              # unmapped: SLVERR
+    drv = res["driver"]
+    assert drv["probe"]["id"] == ID and drv["probe"]["version"] == list(VERSION)
+    assert drv["probe"]["frame"] == [40, 32]
+    assert drv["probe"]["build"] == {"nt": cfg.nt, "n_trees": cfg.n_trees, "downsample": 1,
+                                     "ddr": 0, "debug": 1,
+                                     "ttc_code_bits": cfg.fx.ttc_code_bits}
+    assert drv["counters"] == {"frames_in": n, "frames_out": n, "malformed": 0}
+    assert not any(drv["status"].values())
+    assert drv["threshold"] == fixed.energy_threshold_code(cfg)
+    assert res["regs"][str(0xFC)][1] == 2                       # unmapped: SLVERR
     assert want["valid"].any()
 
 
@@ -132,8 +133,8 @@ def test_core_ddr_frame_store(pause):
     build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
     res, want, shape, off = run_core(cfg, forest, frames, build, pause=pause, seed=11)
     check(cfg, build, res, want, shape, len(frames))
-    assert res["regs"][str(off["STATUS"])] == [0, 0]
-    assert core_map(cfg)["BUILD"].decode(res["regs"][str(off["BUILD"])][0])["ddr"] == 1
+    assert not any(res["driver"]["status"].values())
+    assert res["driver"]["probe"]["build"]["ddr"] == 1
 
 
 def test_core_translation_threshold():
@@ -143,11 +144,10 @@ def test_core_translation_threshold():
     frames = frames_of("translation", cfg, cfg.nt + 1, 32, 40)
     cfg2 = cfg.replace(energy_threshold=cfg.energy_threshold * 300)
     code = fixed.energy_threshold_code(cfg2)
-    off = offsets(cfg, QUICK)
-    writes = [(off["THRESHOLD_LO"], code & 0xFFFFFFFF), (off["THRESHOLD_HI"], code >> 32)]
     res, want, shape, _ = run_core(cfg, forest, frames, QUICK, pause="random", seed=5,
-                                   writes=writes, threshold_cfg=cfg2)
+                                   threshold=code, threshold_cfg=cfg2)
     check(cfg, QUICK, res, want, shape, len(frames))
+    assert res["driver"]["threshold"] == code
     base, _ = expected_results(cfg, forest, frames, False)
     assert not np.array_equal(base["ttc"], want["ttc"]), "threshold change changed nothing"
 
@@ -295,12 +295,11 @@ def test_core_malformed_frames():
                if any(b < j <= b + cfg.nt - 1 for b in bad)), "the invalid rule was not tested"
     record_beats(exact)
     assert n >= last_bad + cfg.nt + 2
-    regs = res["regs"]
-    assert regs[str(off["FRAMES_IN"])][0] == n and regs[str(off["FRAMES_OUT"])][0] == n
     from tauflow.rtl.framer import FrameError as E
-    status = core_map(cfg)["STATUS"].decode(regs[str(off["STATUS"])][0])
-    assert status == {e.name.lower(): 1 for e in E} | {"bus_error": 0, "forest_dropped": 0}
-    assert regs[str(off["MALFORMED"])][0] == len(errors)
+    drv = res["driver"]
+    assert drv["counters"] == {"frames_in": n, "frames_out": n, "malformed": len(errors)}
+    assert drv["status"] == ({e.name.lower(): 1 for e in E}
+                             | {"bus_error": 0, "forest_dropped": 0})
 
 
 def test_core_reset_mid_frame():
@@ -315,7 +314,7 @@ def test_core_reset_mid_frame():
     res, want, shape, off = run_core(cfg, forest, after, QUICK.replace(debug=True),
                                      pause="periodic", packets=pk, reset_at=cut)
     check(cfg, QUICK.replace(debug=True), res, want, shape, len(after))
-    assert res["regs"][str(off["FRAMES_IN"])][0] == len(after)
+    assert res["driver"]["counters"]["frames_in"] == len(after)
 
 
 def switch_point(cfg, res, old: dict, new: dict, n: int) -> tuple[int, list[str]]:
@@ -346,10 +345,8 @@ def test_core_threshold_changes_at_a_frame_boundary():
     frames = frames_of("translation", cfg, cfg.nt + 5, h, w)
     cfg2 = cfg.replace(energy_threshold=cfg.energy_threshold * 300)
     code = fixed.energy_threshold_code(cfg2)
-    off = offsets(cfg, QUICK)
     k_write = (cfg.nt + 1) * h + h // 2                  # mid-frame nt + 1
-    during = [[k_write, "w", off["THRESHOLD_HI"], code >> 32],
-              [k_write, "w", off["THRESHOLD_LO"], code & 0xFFFFFFFF]]
+    during = [[k_write, "threshold", 0, code]]
     build = QUICK.replace(debug=True)
     res, old, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=6,
                                   during=during)
@@ -395,8 +392,8 @@ def test_core_long_backpressure():
     build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
     res, want, shape, off = run_core(cfg, forest, frames, build, pause="long", seed=12)
     check(cfg, build, res, want, shape, len(frames))
-    assert res["regs"][str(off["FRAMES_IN"])][0] == len(frames)
-    assert res["regs"][str(off["STATUS"])] == [0, 0]
+    assert res["driver"]["counters"]["frames_in"] == len(frames)
+    assert not any(res["driver"]["status"].values())
 
 
 def test_core_forest_rewritten_while_streaming():
@@ -408,27 +405,15 @@ def test_core_forest_rewritten_while_streaming():
     qb = FixedModel(cfg, forest_b).qforest
     h, w = 32, 40
     frames = frames_of("looming", cfg, cfg.nt + 5, h, w)
-    off = offsets(cfg, QUICK)
     k = (cfg.nt + 1) * h + 3                          # early in frame nt + 1
-    during = []
-    for t, words in enumerate(qb.words()):
-        for a, word in enumerate(words):
-            during += [[k, "w", off["FOREST_ADDR"], a | t << 16],
-                       [k, "w", off["FOREST_DATA_LO"], word & 0xFFFFFFFF],
-                       [k, "w", off["FOREST_DATA_HI"], word >> 32]]
-    during += [[k, "r", off["FOREST_STATUS"], 0], [k, "w", off["FOREST_CTRL"], 1],
-               [k, "r", off["FOREST_STATUS"], 0]]
     build = QUICK.replace(debug=True)
     res, old, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=13,
-                                  during=during)
+                                  during=[[k, "forest", 0, 0]], forest_words=qb.words())
     new, _ = expected_results(cfg, forest_b, frames, True)
     first, which = switch_point(cfg, res, old, new, len(frames))
     assert "both" not in which, "the two forests should differ on every frame"
     assert first in (cfg.nt + 1, cfg.nt + 2), f"switch at frame {first}"
-    regs = res["regs"]
-    rmap = core_map(cfg)
-    status = rmap["STATUS"].decode(regs[str(off["STATUS"])][0])
+    status = res["driver"]["status"]
     assert not any(status.values()), f"STATUS {status}"
-    fs = rmap["FOREST_STATUS"].decode(regs[str(off["FOREST_STATUS"])][0])
+    fs = res["driver"]["forest_status"]
     assert (fs["pending"], fs["bank"], fs["overrun"]) == (0, 1, 0)
-    assert all(r[2] == 0 for r in res["resps"])
