@@ -354,7 +354,8 @@ def core_map(cfg: Config) -> RegisterMap:
             "node word, low bits"),
         Register("FOREST_DATA_HI", 0x30, "wo", [
             F("bits", 0, max(1, word - DATA_WIDTH),
-              f"node word bits {word - 1}..{DATA_WIDTH}")],
+              f"node word bits {word - 1}..{DATA_WIDTH}" if word > DATA_WIDTH else
+              f"none: the {word}-bit word is all in FOREST_DATA_LO (write 0)")],
             f"node word, high bits; writing it writes the {word}-bit word at FOREST_ADDR: "
             "with two banks into the inactive one while FOREST_STATUS.writable, else "
             "dropped (STATUS.forest_dropped); with one bank in place, only while no video "
