@@ -35,7 +35,7 @@ from pathlib import Path
 from tauflow.model import fixed
 from tauflow.model.config import DEFAULT, Config
 from tauflow.model.nodemem import QuantForest, memory_depth, node_word_bits, read_image
-from tauflow.rtl.regmap import DATA_WIDTH, ID, VERSION, RegisterMap, core_map
+from tauflow.rtl.regmap import ID, VERSION, RegisterMap, core_map
 
 __all__ = ["DriverError", "BusError", "DriverTimeout", "Info", "Operations", "Tauflow",
            "AsyncTauflow"]
@@ -229,12 +229,13 @@ class Operations:
             raise DriverError("the node memories are not writable now (a commit pending, "
                               "or one bank while the video streams)")
         yield from self._wr("STATUS", forest_dropped=1)
+        lo = self.map["FOREST_DATA_LO"]["bits"].width
         n = 0
         for t, tree in enumerate(words):
             for a, w in enumerate(tree):
                 yield from self._wr("FOREST_ADDR", node=a, tree=t)
-                yield from self._wr("FOREST_DATA_LO", bits=w & ((1 << DATA_WIDTH) - 1))
-                yield from self._wr("FOREST_DATA_HI", bits=w >> DATA_WIDTH)
+                yield from self._wr("FOREST_DATA_LO", bits=w & ((1 << lo) - 1))
+                yield from self._wr("FOREST_DATA_HI", bits=w >> lo)
                 n += 1
         if (yield from self._rd("STATUS"))["forest_dropped"]:
             raise DriverError("the core dropped node words (FOREST_STATUS.writable fell "
