@@ -119,16 +119,22 @@ class Formats:
     log_mantissa: int = 6
     #: Right shift from an energy to the raw-feature word (``feature == "raw"``).
     raw_shift: int = 13
-    #: Width of the forest's feature word, also the node threshold (the paper's 24
-    #: bits); its fractional bits are ``log_frac`` (:attr:`feature`).
-    feature_bits: int = 24
+    #: Width of the forest's feature word, also the node threshold; its fractional bits
+    #: are ``log_frac`` (:attr:`feature`).  13: a log2 feature difference lies within
+    #: +-(energy total width << log_frac) codes (``tauflow fixed bounds``), so it never
+    #: saturates.  The raw-energy feature (``feature="raw"``) saturates there; the
+    #: paper's 24 bits (:data:`PAPER`) hold more of its range.
+    feature_bits: int = 13
     #: Leaf value and flow, pixels/frame: sQ4.5, 10 bits (the paper's leaf is 12; the
     #: width sweep found 10 within its 2% test: MAE -0.1%, TTC RMS -2.7% vs float).
     leaf: Fmt = Fmt(10, 5)
     flow: Fmt = Fmt(10, 5)
-    #: Node memory fields: feature index and child address widths (the paper's 8 and 12).
+    #: Node memory fields: feature index and child address widths.  The paper's
+    #: addresses are 12 bits; 10 reach the 1,024 words that 500 splits (1,001 nodes)
+    #: need, and make the word 52 bits: one 36-bit and one 18-bit block RAM wide
+    #: (56 bits take two 36-bit ones).  ``Config`` checks that ``max_splits`` fits.
     node_feature_bits: int = 8
-    node_addr_bits: int = 12
+    node_addr_bits: int = 10
     #: Largest relative error allowed of the shift-add constant that divides the sum
     #: of the tree outputs by the number of trees (more terms until met).
     avg_max_error: float = 2.0**-9
@@ -240,6 +246,10 @@ class Config:
             raise ValueError("frequencies must lie below Nyquist (0.5 cycle per sample)")
         if self.max_depth > 16 or self.max_splits < 1:
             raise ValueError("max_depth must be at most 16 and max_splits at least 1")
+        if 2 * self.max_splits + 1 > 1 << self.fx.node_addr_bits:
+            raise ValueError(f"{self.max_splits} splits make trees of {2 * self.max_splits + 1} "
+                             f"nodes; {self.fx.node_addr_bits}-bit child addresses reach "
+                             f"{1 << self.fx.node_addr_bits}")
 
     def replace(self, **changes) -> "Config":
         return dataclasses.replace(self, **changes)
@@ -364,7 +374,7 @@ DEFAULT = Config()
 
 #: The paper's setup exactly: raw energies only, speeds uniform over the square.
 PAPER = Config(feature="raw", opponent=False, train_speeds="square", train_affine=0.0,
-               name="paper")
+               fx=Formats(feature_bits=24), name="paper")
 
 PRESETS = {"default": DEFAULT, "paper": PAPER}
 

@@ -1,15 +1,17 @@
 """The quantised forest: the node memories the RTL's tree engines load.
 
-Node word (``node_word_bits`` = 8 + 24 + 12 + 12 = 56 bits for the default formats),
+Node word (``node_word_bits`` = 8 + 13 + 10 = 31 bits for the default formats),
 most significant field first::
 
-    [ feature : node_feature_bits ][ threshold : feature.width ][ left : addr ][ right : addr ]
+    [ feature : node_feature_bits ][ threshold : feature.width ][ right : addr ]
 
-A split node goes to ``left`` when ``x[feature] <= threshold`` (signed compare of the
-feature word), else to ``right``.  A leaf has ``feature`` all ones (``LEAF``); its value
-(flow format, ``leaf.width`` bits, two's complement) sits in the low bits of the threshold
-field, sign-extended; its child fields are zero.  Node 0 of each tree is the root; nodes
-are in preorder, so every child address is larger than its parent's.
+Node 0 of each tree is the root and the nodes are in preorder, left subtree first, so a
+split node's left child is the next word (``i + 1``) and only the right child's address
+is stored.  A split node goes left when ``x[feature] <= threshold`` (signed compare of
+the feature word), else to ``right``.  A leaf has ``feature`` all ones (``LEAF``); its
+value (flow format, ``leaf.width`` bits, two's complement) sits in the low bits of the
+threshold field, sign-extended; its child field is zero.  Every child address is larger
+than its parent's.
 
 Files (:func:`write_image`): ``tree_NN.hex``, one word per line as fixed-width hex (the
 ``$readmemh`` format, one memory per tree engine), ``forest.json`` listing the trees,
@@ -31,7 +33,7 @@ import numpy as np
 from .config import Config
 from .fixedpoint import quantize, saturate
 
-__all__ = ["QuantForest", "feature_scale", "write_image", "read_image", "node_word_bits",
+__all__ = ["QuantForest", "feature_scale", "preorder", "write_image", "read_image", "node_word_bits",
            "memory_depth"]
 
 
@@ -45,9 +47,36 @@ def memory_depth(cfg: Config) -> int:
     return min(1 << (need - 1).bit_length(), 1 << cfg.fx.node_addr_bits)
 
 
+def preorder(forest):
+    """The trees' nodes renumbered in preorder, left subtree first (the node memory's
+    order, whatever order the trainer numbered them in): ``feature``, ``left``,
+    ``right`` in the new numbering and ``old``, the old index of every new node (all
+    ``(T, N)``; past a tree's nodes: leaves, ``old`` 0)."""
+    T, N = forest.feature.shape
+    feature = np.full((T, N), -1, np.int64)
+    left, right, old = (np.zeros((T, N), np.int64) for _ in range(3))
+    for t in range(T):
+        order, stack = [], [0]
+        while stack:
+            i = stack.pop()
+            order.append(i)
+            if forest.feature[t, i] >= 0:
+                stack += [int(forest.right[t, i]), int(forest.left[t, i])]
+        if len(order) != int(forest.n_nodes[t]) or len(set(order)) != len(order):
+            raise ValueError(f"tree {t}: its nodes are not one tree from node 0")
+        new = {o: k for k, o in enumerate(order)}
+        for k, i in enumerate(order):
+            old[t, k] = i
+            if forest.feature[t, i] >= 0:
+                feature[t, k] = forest.feature[t, i]
+                left[t, k] = new[int(forest.left[t, i])]
+                right[t, k] = new[int(forest.right[t, i])]
+    return feature, left, right, old
+
+
 def node_word_bits(cfg: Config) -> int:
     fx = cfg.fx
-    return fx.node_feature_bits + fx.feature.width + 2 * fx.node_addr_bits
+    return fx.node_feature_bits + fx.feature.width + fx.node_addr_bits
 
 
 def feature_scale(cfg: Config) -> np.ndarray:
@@ -93,16 +122,17 @@ class QuantForest:
             raise ValueError("a tree has more nodes than the node memory holds")
         if cfg.n_inputs >= (1 << fx.node_feature_bits) - 1:
             raise ValueError("feature index field too narrow for the forest inputs")
-        split = forest.feature >= 0
-        f = np.where(split, forest.feature, 0).astype(np.int64)
+        feature, left, right, old = preorder(forest)
+        split = feature >= 0
+        f = np.where(split, feature, 0).astype(np.int64)
         scale = feature_scale(cfg)[f]
-        thr = np.floor(forest.threshold * scale)
+        t = np.arange(feature.shape[0])[:, None]
+        thr = np.floor(forest.threshold[t, old] * scale)
         thr = np.where(split, saturate(np.clip(thr, -2.0**62, 2.0**62).astype(np.int64),
                                        fx.feature), 0)
-        leaf = np.where(split, 0, quantize(forest.value, fx.leaf))
-        return cls(np.where(split, forest.feature, -1).astype(np.int64), thr,
-                   np.where(split, forest.left, 0).astype(np.int64),
-                   np.where(split, forest.right, 0).astype(np.int64),
+        leaf = np.where(split, 0, quantize(forest.value[t, old], fx.leaf))
+        return cls(np.where(split, feature, -1).astype(np.int64), thr,
+                   np.where(split, left, 0), np.where(split, right, 0),
                    leaf, np.asarray(forest.n_nodes, dtype=np.int64), cfg)
 
     def traverse(self, x: np.ndarray):
@@ -153,11 +183,14 @@ class QuantForest:
             tree = []
             for i in range(int(self.n_nodes[k])):
                 if self.feature[k, i] < 0:
-                    word = (self.LEAF << (w + 2 * a)) | ((int(self.leaf[k, i]) & mask_w) << (2 * a))
+                    word = (self.LEAF << (w + a)) | ((int(self.leaf[k, i]) & mask_w) << a)
                 else:
-                    word = ((int(self.feature[k, i]) << (w + 2 * a))
-                            | ((int(self.threshold[k, i]) & mask_w) << (2 * a))
-                            | (int(self.left[k, i]) << a) | int(self.right[k, i]))
+                    if int(self.left[k, i]) != i + 1:
+                        raise ValueError(f"tree {k} node {i}: left child "
+                                         f"{int(self.left[k, i])}, not the next node")
+                    word = ((int(self.feature[k, i]) << (w + a))
+                            | ((int(self.threshold[k, i]) & mask_w) << a)
+                            | int(self.right[k, i]))
                 tree.append(word)
             out.append(tree)
         return out
@@ -177,14 +210,14 @@ class QuantForest:
 
         for k, tree in enumerate(words):
             for i, word in enumerate(tree):
-                fi = word >> (w + 2 * a)
-                field = signed((word >> (2 * a)) & ((1 << w) - 1), w)
+                fi = word >> (w + a)
+                field = signed((word >> a) & ((1 << w) - 1), w)
                 if fi == leaf_id:
                     leaf[k, i] = field
                 else:
                     feature[k, i] = fi
                     thr[k, i] = field
-                    left[k, i] = (word >> a) & ((1 << a) - 1)
+                    left[k, i] = i + 1
                     right[k, i] = word & ((1 << a) - 1)
         nn = np.array([len(t) for t in words], np.int64)
         return cls(feature, thr, left, right, leaf, nn, cfg)
@@ -200,11 +233,12 @@ def write_image(qf: QuantForest, folder) -> Path:
     for k, tree in enumerate(words):
         (folder / f"tree_{k:02d}.hex").write_text("".join(f"{v:0{digits}x}\n" for v in tree))
     fx = qf.config.fx
-    meta = {"format": "tauflow-node-memory", "version": 1, "trees": len(words),
+    meta = {"format": "tauflow-node-memory", "version": 2, "trees": len(words),
             "word_bits": bits, "depth": memory_depth(qf.config),
             "fields_msb_first": {"feature": fx.node_feature_bits,
                                  "threshold": fx.feature.width,
-                                 "left": fx.node_addr_bits, "right": fx.node_addr_bits},
+                                 "right": fx.node_addr_bits},
+            "left_child": "the next word (preorder)",
             "leaf_feature": qf.LEAF, "leaf_value_bits": fx.leaf.width,
             "threshold_format": str(fx.feature), "leaf_format": str(fx.leaf),
             "n_nodes": [len(t) for t in words],
@@ -216,7 +250,8 @@ def write_image(qf: QuantForest, folder) -> Path:
 def read_image(folder, cfg: Config) -> QuantForest:
     folder = Path(folder)
     meta = json.loads((folder / "forest.json").read_text())
-    if meta.get("format") != "tauflow-node-memory" or meta.get("word_bits") != node_word_bits(cfg):
+    if (meta.get("format") != "tauflow-node-memory" or meta.get("version") != 2
+            or meta.get("word_bits") != node_word_bits(cfg)):
         raise ValueError(f"{folder}: not a node memory image for this configuration")
     words = []
     for k in range(meta["trees"]):

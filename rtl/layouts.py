@@ -105,12 +105,12 @@ def forest_in_layout(cfg) -> data.StructLayout:
 
 def node_layout(cfg) -> data.StructLayout:
     """A node memory word (:mod:`tauflow.model.nodemem`), fields from the least
-    significant: ``right``, ``left`` child addresses, ``threshold`` (signed, the
-    feature format; at a leaf the leaf value sign-extended), ``feature`` index (all ones
-    at a leaf)."""
+    significant: ``right`` child address (the left child is the next word),
+    ``threshold`` (signed, the feature format; at a leaf the leaf value sign-extended),
+    ``feature`` index (all ones at a leaf)."""
     fx = cfg.fx
     a = unsigned(fx.node_addr_bits)
-    return data.StructLayout({"right": a, "left": a,
+    return data.StructLayout({"right": a,
                               "threshold": signed(fx.feature.width),
                               "feature": unsigned(fx.node_feature_bits)})
 

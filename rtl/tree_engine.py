@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from amaranth.hdl import Cat, Const, Module, Mux, Signal, unsigned
+from amaranth.hdl import Array, Cat, Const, Module, Mux, Signal, unsigned
 from amaranth.lib import memory, wiring
 from amaranth.lib.wiring import In, Out
 from amaranth.utils import ceil_log2
@@ -35,8 +35,8 @@ class TreeEngine(wiring.Component):
     and the write port writes every copy.
 
     A level is a fetch cycle (the node address on the read port) and a compare cycle
-    (``features[node.feature] <= node.threshold``, signed, picks the child address; a
-    leaf ends the walk).  A walk that visits ``d`` split nodes and a leaf therefore takes
+    (``features[node.feature] <= node.threshold``, signed, picks the child address: the
+    next word, or ``node.right``; a leaf ends the walk).  A walk that visits ``d`` split nodes and a leaf therefore takes
     exactly ``2 * (d + 1)`` cycles: with ``start[w]`` high in cycle 0, ``busy[w]`` is
     high in cycles 1 .. 2d+1 and ``leaf[w]`` holds the leaf value from cycle ``2 * (d +
     1)`` on (``busy[w]`` low).
@@ -167,8 +167,12 @@ class TreeEngine(wiring.Component):
                 level = Signal(range(cfg.max_depth + 1), name=f"level_{w}")
                 compare = Signal(name=f"compare_{w}")      # rd.data holds this level's node
                 node = node_layout(cfg)(rd.data)
-                go_left = features[node.feature] <= node.threshold
-                child = Mux(go_left, node.left, node.right)[:abits]
+                # One case per feature (a parallel multiplexer, mapped to LUT6 and
+                # MUXF7/F8 trees), not a shift of the whole vector by index * width.
+                pick = Array(features[f] for f in range(cfg.n_inputs))[node.feature]
+                go_left = pick <= node.threshold
+                # Preorder: the left child is the next word (modulo the bank).
+                child = Mux(go_left, addr[:abits] + 1, node.right)[:abits]
                 root = Cat(Const(0, abits), self.bank[w]) if two else 0
                 raddr = Mux(start, root, addr)
                 cut = Signal(name=f"cut_{w}")

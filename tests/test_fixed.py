@@ -12,7 +12,8 @@ from tauflow.model.config import DEFAULT, Fmt, small_config
 from tauflow.model.fixedpoint import (csd_reciprocal, csd_value, log2_fixed, quantize,
                                       quantize_symmetric, round_shift, saturate, shift_add)
 from tauflow.model.forest import load_default
-from tauflow.model.nodemem import QuantForest, feature_scale, read_image, write_image
+from tauflow.model.nodemem import (QuantForest, feature_scale, node_word_bits, preorder,
+                                   read_image, write_image)
 from tauflow.model.pipeline import FloatModel
 
 
@@ -221,7 +222,8 @@ def test_memory_image_round_trips(real_features, tmp_path):
     b, db = back.traverse(x)
     assert np.array_equal(a, b) and np.array_equal(da, db)
     lines = (tmp_path / "img" / "tree_00.hex").read_text().split()
-    assert len(lines) == forest.n_nodes[0] and all(len(v) == 14 for v in lines)
+    digits = (node_word_bits(cfg) + 3) // 4
+    assert len(lines) == forest.n_nodes[0] and all(len(v) == digits for v in lines)
     assert da.max() <= cfg.max_depth
 
 
@@ -230,12 +232,14 @@ def test_quantised_thresholds_make_the_float_comparisons(real_features):
     cfg, forest, fm, x = real_features
     qf = fm.qforest
     scale = feature_scale(cfg)
-    split = forest.feature >= 0
-    t, n = np.nonzero(split)
+    old = preorder(forest)[3]                   # the float forest's node of each word
+    t, k = np.nonzero(qf.feature >= 0)
+    n = old[t, k]
     f = forest.feature[t, n]
+    assert np.array_equal(qf.feature[t, k], f)
     for delta in (-1, 0, 1):
-        c = qf.threshold[t, n] + delta
-        assert np.array_equal(c <= qf.threshold[t, n], c / scale[f] <= forest.threshold[t, n])
+        c = qf.threshold[t, k] + delta
+        assert np.array_equal(c <= qf.threshold[t, k], c / scale[f] <= forest.threshold[t, n])
     # ... and the float forest on the dequantised features agrees with the integer walk
     # except where float32 rounding of the feature moves it across a threshold.
     leaves, _ = qf.traverse(x)

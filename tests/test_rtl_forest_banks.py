@@ -53,20 +53,24 @@ def tree_words(qf: QuantForest):
 
 
 def corrupt(cfg, qf: QuantForest):
-    """The root words of two corrupt trees and the model's equivalent forest.
+    """The words of two corrupt trees and the model's equivalent forest.
 
-    Tree 1's root is a split whose children are itself; tree 2's root points past the
-    tree (child ``2**node_addr_bits - 1``: word ``node_depth - 1`` of the bank, beyond
-    every valid tree, so the zero word there, a split on feature 0 back to the root).
-    Both walks loop until the level bound cuts them: leaf 0 after ``max_depth`` splits,
-    as the model's walk of a one-node self-loop (its depth clipped, :func:`schedule`)."""
+    Every word of both trees is a split on feature 0 at threshold 0, so no walk ever
+    meets a leaf: the left child is the next word (past the last, word 0 of the bank),
+    the right child word 0 (tree 1) or ``2**node_addr_bits - 1`` (tree 2: word
+    ``node_depth - 1`` of the bank, beyond every valid tree, where the zero word is
+    the same split).  Both walks loop until the level bound cuts them: leaf 0 after
+    ``max_depth`` splits, as the model's walk of a one-node self-loop (its depth
+    clipped, :func:`schedule`).  ``writes[0]`` and ``writes[1]`` are the two trees'
+    root words."""
     fx = cfg.fx
-    a, w = fx.node_addr_bits, fx.feature.width
+    a = fx.node_addr_bits
     far = (1 << a) - 1
     assert int(qf.n_nodes.max()) < node_depth(cfg)
-    loop = (0 << (w + 2 * a)) | (0 << a) | 0
-    past = (1 << (w + 2 * a)) | (far << a) | far
-    writes = [(1, 0, loop), (2, 0, past)]
+    loop, past = 0, far
+    writes = ([(1, 0, loop), (2, 0, past)]
+              + [(1, i, loop) for i in range(1, int(qf.n_nodes[1]))]
+              + [(2, i, past) for i in range(1, int(qf.n_nodes[2]))])
     model = QuantForest(*(x.copy() for x in (qf.feature, qf.threshold, qf.left, qf.right,
                                              qf.leaf, qf.n_nodes)), cfg)
     for t in (1, 2):
@@ -358,7 +362,7 @@ def test_memory_bits():
     """Two banks: twice the node memory of every copy; one bank as before."""
     cfg = DEFAULT
     one = Forest.memory_bits(cfg)
-    assert one == cfg.n_trees * 1024 * 56
+    assert one == cfg.n_trees * 1024 * (8 + 13 + 10)
     assert Forest.memory_bits(cfg, banks=2) == 2 * one
     assert Forest.memory_bits(cfg, walkers=2, lanes=3, banks=2) == 6 * one
     assert TreeEngine.memory_bits(cfg, 3, banks=2) == 2 * TreeEngine.memory_bits(cfg, 3)
