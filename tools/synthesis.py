@@ -1,7 +1,9 @@
 """Yosys synthesis for Xilinx 7-series: the script, its output parsed, resources counted.
 
-:data:`SCRIPT` runs ``synth_xilinx -family xc7 -flatten -noiopad`` (the core is not a
-top level with pins) and writes ``stat`` and ``ltp`` (the longest LUT chain).  Cell
+:data:`SCRIPT` runs ``synth_xilinx -family xc7 -flatten -noiopad -widemux 5`` (the core
+is not a top level with pins; multiplexers of five inputs and more map to LUT6 and the
+slice's MUXF7 / MUXF8, as Vivado maps them by default, not to LUTs alone) and writes
+``stat`` and ``ltp`` (the longest chain of LUT and MUXF levels).  Cell
 counts become resources (:func:`resources`): LUT (logic, and LUTs used as memory:
 LUTRAM ``RAM32M`` / ``RAM64M`` / ``RAM64X1D`` / ... and shift registers ``SRL16E`` /
 ``SRLC32E``, counted in the LUTs they occupy), FF, DSP48E1, RAMB36E1 / RAMB18E1 (RAMB36
@@ -42,11 +44,13 @@ FF_CELLS = ("FDRE", "FDSE", "FDCE", "FDPE", "LDCE", "LDPE")
 LUT_CELLS = ("LUT1", "LUT2", "LUT3", "LUT4", "LUT5", "LUT6")
 
 #: Synthesis script (``{src}``, ``{top}``).  ``-noiopad``: the core sits behind AXI IP,
-#: its ports are not pins.  ``ltp`` over the LUT cells only: the longest LUT chain.
+#: its ports are not pins.  ``-widemux 5``: wide multiplexers (the forest's feature
+#: select) on MUXF7 / MUXF8 (Yosys's recommended threshold).  ``ltp`` over the LUT
+#: and MUXF cells only: the longest chain of logic levels between registers.
 SCRIPT = """read_rtlil {src}
-synth_xilinx -family xc7 -top {top} -flatten -noiopad
+synth_xilinx -family xc7 -top {top} -flatten -noiopad -widemux 5
 tee -o stat.txt stat
-tee -o ltp_lut.txt ltp -noff w:* t:LUT* t:INV
+tee -o ltp_lut.txt ltp -noff w:* t:LUT* t:INV t:MUXF*
 """
 
 
