@@ -382,20 +382,35 @@ class CoreRun:
         return np.diff(np.asarray(self.figures["out_sof"]))
 
 
-def build_core_exe(component, *, name: str, params: dict | None = None) -> Path:
+def build_core_exe(component, *, name: str, params: dict | None = None,
+                   driver: Path | None = None) -> Path:
     """Build the Verilator-only testbench ``sim/tb_core.cpp`` around a
     :class:`~tauflow.rtl.core.Core` into ``build/sim/<name>-<hash>/obj/tb_core``
     (reused while the Verilog and options are unchanged); returns the executable.
     A core with the ``m_axi`` port (``frame_store="ddr"``) gets the testbench's AXI4
-    memory model (compiled with ``-DTB_DDR=1``)."""
+    memory model (compiled with ``-DTB_DDR=1``).  With ``driver`` (the folder holding
+    the core's generated register header ``tauflow_regs.h``, ``tauflow.tools.regs``),
+    the C driver ``driver/c/tauflow_drv.c`` is linked in through the register-access
+    shim ``sim/tb_driver.cpp`` (``-DTB_DRIVER=1``; :func:`run_core_exe`'s ``forest`` and
+    ``threshold``)."""
     text = verilog(component)
     tb = Path(__file__).resolve().parent / "tb_core.cpp"
     args = ["--cc", "--exe", "--build", "-O3", "--x-assign", "fast", "--x-initial", "fast",
             *_waiver_args(), "--top-module", TOP, "--prefix", "Vtop"]
     if "m_axi" in component.signature.members:
         args += ["-CFLAGS", "-DTB_DDR=1"]
+    extra = []
+    if driver is not None:
+        cdir = ROOT / "driver" / "c"
+        args += ["-CFLAGS", "-DTB_DRIVER=1", "-CFLAGS", f"-I{Path(driver).resolve()}",
+                 "-CFLAGS", f"-I{cdir}", "-CFLAGS", f"-I{tb.parent}"]
+        extra = [tb.parent / "tb_driver.cpp", cdir / "tauflow_drv.c"]
     key = json.dumps({"params": params or {}, "args": args}, sort_keys=True, default=str)
     tb_text = tb.read_text() + (tb.parent / "stalls.h").read_text()
+    if driver is not None:
+        tb_text += "".join(p.read_text() for p in (
+            *extra, tb.parent / "tb_driver.h", cdir / "tauflow_drv.h", cdir / "tauflow_io.h",
+            Path(driver) / "tauflow_regs.h"))
     digest = hashlib.sha256((text + key + tb_text).encode()).hexdigest()[:10]
     bdir = BUILD / f"{name}-{digest}"
     exe = bdir / "obj" / "tb_core"
@@ -407,7 +422,7 @@ def build_core_exe(component, *, name: str, params: dict | None = None) -> Path:
         src.write_text(text)
         (bdir / "params.json").write_text(key + "\n")
         cmd = ["verilator", *args, "-j", str(_make_jobs()), "-Mdir", str(bdir / "obj"),
-               "-o", "tb_core", str(src), str(tb)]
+               "-o", "tb_core", str(src), str(tb), *map(str, extra)]
         p = subprocess.run(cmd, cwd=bdir, env=toolchain_env(), capture_output=True, text=True)
         (bdir / "build.log").write_text(p.stdout + p.stderr)
         if p.returncode != 0 or not exe.exists():
@@ -417,18 +432,27 @@ def build_core_exe(component, *, name: str, params: dict | None = None) -> Path:
 
 
 def run_core_exe(exe: Path, frames: np.ndarray, n_out: int, *, seed: int | None = None,
-                 stall=None, run_name: str = "run") -> CoreRun:
+                 stall=None, run_name: str = "run", forest=None,
+                 threshold: int | None = None) -> CoreRun:
     """Stream uint8 ``frames`` ``(n, H, W)`` through the testbench ``exe``; fails unless
     exactly ``n_out`` result beats come out.  With a ``seed``, ``s_axis``, ``m_axis``
     and the memory model's channels stall by ``stall`` (a
     :class:`~tauflow.sim.stalls.Pattern` or its spec string; default the testbench's
-    ``random:p=0.25``); without one, nothing stalls."""
+    ``random:p=0.25``); without one, nothing stalls.  An executable built with the C
+    driver (``build_core_exe(driver=...)``) first has the driver set ``threshold`` (an
+    energy threshold code) and load ``forest`` (node words per tree) and commit it."""
     frames = np.ascontiguousarray(frames, dtype=np.uint8)
     n, h, w = frames.shape
     rdir = exe.parent.parent / f"run-{_slug(run_name)}"
     rdir.mkdir(parents=True, exist_ok=True)
     (rdir / "pixels.u8").write_bytes(frames.tobytes())
     cmd = [str(exe), "pixels.u8", str(w), str(h), str(n), "results.bin", str(n_out)]
+    if forest is not None:
+        (rdir / "forest.txt").write_text("".join(
+            f"{len(t)} " + " ".join(f"{int(v):x}" for v in t) + "\n" for t in forest))
+        cmd.append("--forest=forest.txt")
+    if threshold is not None:
+        cmd.append(f"--threshold={int(threshold):x}")
     if seed is not None:
         cmd.append(str(seed))
         if stall is not None:

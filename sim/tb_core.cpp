@@ -22,6 +22,13 @@
 // error of the core or when transactions are still outstanding at the end, and adds the
 // figures mem_rd / mem_wr (read / write bursts completed) and mem_lo / mem_hi (the byte
 // range [mem_lo, mem_hi) the bursts covered).
+//
+// Built with -DTB_DRIVER=1 (runner.build_core_exe(driver=...)), the C driver (driver/c/,
+// through the register-access shim tb_driver.cpp) probes the core after reset and, with
+// the options --threshold=HEX (an energy threshold code) and --forest=FILE (node words,
+// one line per tree: "n w0 ... w(n-1)" in hex), sets the threshold and loads the forest
+// into the inactive bank and commits it, before the video starts.  Options may stand
+// anywhere among the arguments.
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -32,6 +39,9 @@
 #include "Vtop.h"
 #include "stalls.h"
 #include "verilated.h"
+#ifdef TB_DRIVER
+#include "tb_driver.h"
+#endif
 
 #ifdef TB_DDR
 // ---- AXI4 slave memory behind m_axi (DDR frame-store builds, -DTB_DDR=1) -------------
@@ -341,6 +351,24 @@ class AxiMem {
 #endif
 
 int main(int argc, char **argv) {
+    const char *opt_forest = nullptr, *opt_threshold = nullptr;
+    {
+        int k = 1;
+        for (int j = 1; j < argc; ++j) {
+            const std::string a = argv[j];
+            if (a.rfind("--forest=", 0) == 0) opt_forest = argv[j] + 9;
+            else if (a.rfind("--threshold=", 0) == 0) opt_threshold = argv[j] + 12;
+            else argv[k++] = argv[j];
+        }
+        argc = k;
+    }
+#ifndef TB_DRIVER
+    if (opt_forest || opt_threshold) {
+        std::fprintf(stderr, "tb_core: --forest / --threshold need a build with the C driver "
+                             "(-DTB_DRIVER=1)\n");
+        return 2;
+    }
+#endif
     if (argc < 7) {
         std::fprintf(stderr, "usage: tb_core pixels.u8 width height frames results.bin n_out "
                              "[seed [pattern]]\n");
@@ -389,6 +417,26 @@ int main(int argc, char **argv) {
         top->clk = 1; top->eval();
     }
     top->rst = 0;
+#ifdef TB_DRIVER
+    {
+        const tauflow::Cycle idle_cycle = [&](const std::function<void()> &sample) {
+            top->clk = 0;
+            top->eval();
+#ifdef TB_DDR
+            axi.drive(0);
+#endif
+            top->eval();
+#ifdef TB_DDR
+            axi.update(0);
+#endif
+            sample();
+            top->clk = 1;
+            top->eval();
+        };
+        int err = tauflow::driver_setup(top.get(), idle_cycle, opt_forest, opt_threshold);
+        if (err) return err;
+    }
+#endif
 
     std::vector<uint64_t> data;
     std::vector<uint8_t> flags;

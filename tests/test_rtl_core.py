@@ -20,6 +20,7 @@ import pytest
 from tauflow.model import fixed, train
 from tauflow.model.fixed import FixedModel
 from tauflow.rtl.core import ID, VERSION, Core, out_layout, registers
+from tauflow.rtl.regmap import core_map
 from tauflow.sim import runner
 from tauflow.sim.stalls import STALLS, pattern
 
@@ -190,6 +191,34 @@ def test_core_verilator_testbench(seed, stall):
                        "tuser": res.tuser.astype(int).tolist(),
                        "tlast": res.tlast.astype(int).tolist()}, want, (32, 40), n)
     assert len(res.figures["out_sof"]) == n and res.latency > 0
+
+
+def test_core_verilator_testbench_c_driver():
+    """The C driver (driver/c/) linked into the Verilator-only testbench through its
+    register-access shim (``sim/tb_driver.cpp``): after reset it probes the core, sets a
+    threshold and loads a forest that is not the one the core was built with, into the
+    inactive bank, and commits it; the results are that forest's and threshold's, bit
+    for bit the fixed-point model's, and not the built-in forest's."""
+    from tauflow.tools import regs as regs_files
+    cfg, forest = small_forest()
+    forest_b = train.train_forest(cfg, seed=5, jobs=1, progress=False)
+    cfg2 = cfg.replace(energy_threshold=cfg.energy_threshold * 300)
+    build = QUICK.replace(debug=True)
+    h, w = 32, 40
+    frames = frames_of("looming", cfg, cfg.nt + 2, h, w)
+    header = regs_files.export(runner.BUILD / f"regs-{cfg.name}", core_map(cfg))["c"].parent
+    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
+    exe = runner.build_core_exe(dut, name="core-exe-small-quick-cdriver", driver=header)
+    n = len(frames)
+    res = runner.run_core_exe(exe, frames, n * h * w, seed=7, run_name="forest-b",
+                              forest=FixedModel(cfg, forest_b).qforest.words(),
+                              threshold=fixed.energy_threshold_code(cfg2))
+    want, _ = expected_results(cfg2, forest_b, frames, True)
+    check(cfg, build, {"beats": [f"{int(v):x}" for v in res.tdata],
+                       "tuser": res.tuser.astype(int).tolist(),
+                       "tlast": res.tlast.astype(int).tolist()}, want, (h, w), n)
+    base, _ = expected_results(cfg, forest, frames, True)
+    assert not np.array_equal(pack(cfg, True, base), pack(cfg, True, want))
 
 
 #: The fast build's form on the small configuration: the spatial stage in four folded
