@@ -10,8 +10,9 @@ description (:func:`tauflow.rtl.regmap.core_map`), runs through two front ends:
   ``read`` / ``write`` / ``idle`` are coroutines: :class:`~.cocotb.AxiLiteSim`
   (cocotbext-axi's ``AxiLiteMaster`` in a cocotb simulation).
 
-A back end may also have ``idle()`` (let one poll interval pass; default: none), and
-raises :class:`BusError` for a response other than OKAY.
+A back end may also have ``idle()`` (let one poll interval pass; default: none) and
+``wait_irq()`` (return when the core's ``irq`` is high or a poll interval has passed;
+default: ``idle()``), and raises :class:`BusError` for a response other than OKAY.
 
 Example (PYNQ-style, the core's AXI4-Lite slave at ``0x43C0_0000``)::
 
@@ -79,7 +80,11 @@ class _Idle:
     pass
 
 
-_IDLE = _Idle()
+class _WaitIrq:
+    pass
+
+
+_IDLE, _WAIT_IRQ = _Idle(), _WaitIrq()
 
 
 def _words_of(forest, cfg: Config) -> list[list[int]]:
@@ -114,7 +119,8 @@ class Operations:
     #: The public operations, in the order the documentation lists them.
     NAMES = ("probe", "read", "write", "threshold", "set_threshold", "set_energy_threshold",
              "status", "clear_status", "counters", "forest_status", "load_forest",
-             "commit_forest", "wait_commit", "wait_frame")
+             "commit_forest", "wait_commit", "wait_frame", "enable_irq", "irq_pending",
+             "clear_irq", "wait_irq")
 
     def __init__(self, cfg: Config = DEFAULT):
         self.cfg = cfg
@@ -257,6 +263,32 @@ class Operations:
         raise DriverTimeout(f"the forest commit still pending after {max_polls} polls "
                             f"(is the video streaming?)")
 
+    def enable_irq(self, *causes: str):
+        """Enable exactly the named interrupt causes (IRQ_ENABLE; none: all disabled)."""
+        yield from self._wr("IRQ_ENABLE", **{c: 1 for c in causes})
+
+    def irq_pending(self):
+        """IRQ_PENDING: every cause seen since last cleared, enabled or not."""
+        return (yield from self._rd("IRQ_PENDING"))
+
+    def clear_irq(self, *causes: str):
+        """Clear the named pending causes (all when none is named)."""
+        names = causes or tuple(f.name for f in self.map["IRQ_PENDING"].fields)
+        yield from self._wr("IRQ_PENDING", **{n: 1 for n in names})
+
+    def wait_irq(self, *, max_polls: int = 100_000):
+        """Wait until an enabled cause is pending (the back end's ``wait_irq`` between
+        polls: the interrupt line, or a poll interval); returns the names of the enabled
+        pending causes, without clearing them (:meth:`clear_irq`)."""
+        for _ in range(max_polls):
+            on = (yield from self._rd("IRQ_ENABLE"))
+            pending = (yield from self._rd("IRQ_PENDING"))
+            hit = [k for k, v in pending.items() if v and on[k]]
+            if hit:
+                return hit
+            yield _WAIT_IRQ
+        raise DriverTimeout(f"no enabled interrupt within {max_polls} polls")
+
     def wait_frame(self, *, frames: int = 1, max_polls: int = 100_000):
         """Wait until ``frames`` more result frames have begun at the output
         (FRAMES_OUT); returns the new count."""
@@ -306,8 +338,10 @@ class Tauflow:
                     b.write(req.offset, req.value)
                     req = next(gen)
                 else:
-                    if hasattr(b, "idle"):
-                        b.idle()
+                    wait = getattr(b, "wait_irq", None) if req is _WAIT_IRQ else None
+                    wait = wait or getattr(b, "idle", None)
+                    if wait is not None:
+                        wait()
                     req = next(gen)
         except StopIteration as stop:
             return stop.value
@@ -331,8 +365,10 @@ class AsyncTauflow:
                     await b.write(req.offset, req.value)
                     req = next(gen)
                 else:
-                    if hasattr(b, "idle"):
-                        await b.idle()
+                    wait = getattr(b, "wait_irq", None) if req is _WAIT_IRQ else None
+                    wait = wait or getattr(b, "idle", None)
+                    if wait is not None:
+                        await wait()
                     req = next(gen)
         except StopIteration as stop:
             return stop.value

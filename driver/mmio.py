@@ -18,7 +18,7 @@ import numpy as np
 
 from tauflow.rtl.regmap import ADDR_WIDTH
 
-from . import DriverError, DriverTimeout
+from . import DriverError
 
 __all__ = ["MMIO", "UIO", "WINDOW"]
 
@@ -92,10 +92,12 @@ class UIO(_Mapped):
     """The register window of a UIO device (``/dev/uioN``, the core's node in the device
     tree bound to ``generic-uio``): map ``index`` of the device, its size from sysfs
     (``/sys/class/uio/uioN/maps/mapK/size``) unless ``length`` is given.
-    :meth:`wait_irq` waits for the device's interrupt."""
+    :meth:`wait_irq` waits for the device's interrupt, at most ``irq_timeout`` seconds
+    unless told otherwise."""
 
     def __init__(self, device="/dev/uio0", *, index: int = 0, length: int | None = None,
-                 poll: float = 1e-3):
+                 poll: float = 1e-3, irq_timeout: float = 0.1):
+        self.irq_timeout = irq_timeout
         device = Path(device)
         if length is None:
             size = Path("/sys/class/uio") / device.name / "maps" / f"map{index}" / "size"
@@ -105,13 +107,15 @@ class UIO(_Mapped):
                 raise DriverError(f"no size of {device} map {index} ({size}): {e}") from None
         super().__init__(device, 0, length, index * mmap.PAGESIZE, poll=poll)
 
-    def wait_irq(self, timeout: float | None = None) -> int:
-        """Unmask the interrupt, wait for it (``timeout`` seconds, ``None``: forever);
-        returns the device's interrupt count.  Raises :class:`DriverTimeout`."""
+    def wait_irq(self, timeout: float | None = None) -> int | None:
+        """Unmask the interrupt and wait for it (``timeout`` seconds, default
+        ``irq_timeout``); the device's interrupt count, or ``None`` if none came (the
+        driver's :meth:`~tauflow.driver.Operations.wait_irq` then polls again)."""
         os.write(self._fd, np.uint32(1).tobytes())
-        ready, _, _ = select.select([self._fd], [], [], timeout)
+        ready, _, _ = select.select([self._fd], [], [],
+                                    self.irq_timeout if timeout is None else timeout)
         if not ready:
-            raise DriverTimeout(f"no interrupt within {timeout} s")
+            return None
         data = os.read(self._fd, 4)
         if len(data) != 4:
             raise DriverError("the UIO device gave no interrupt count")

@@ -10,11 +10,13 @@ __all__ = ["AxiLiteSim"]
 
 class AxiLiteSim:
     """Register accesses through an ``AxiLiteMaster`` (``master``) on the core's
-    ``s_axil``; :meth:`idle` waits ``poll_cycles`` cycles of ``clock``.  A response
-    other than OKAY raises :class:`~tauflow.driver.BusError`."""
+    ``s_axil``; :meth:`idle` waits ``poll_cycles`` cycles of ``clock``, :meth:`wait_irq`
+    as long or until the core's ``irq`` (a handle, if given) is high.  A response other
+    than OKAY raises :class:`~tauflow.driver.BusError`."""
 
-    def __init__(self, master, clock, *, poll_cycles: int = 64):
+    def __init__(self, master, clock, *, irq=None, poll_cycles: int = 64):
         self.master, self.clock, self.poll_cycles = master, clock, poll_cycles
+        self.irq = irq
 
     async def read(self, offset: int) -> int:
         r = await self.master.read(offset, 4)
@@ -30,3 +32,10 @@ class AxiLiteSim:
     async def idle(self) -> None:
         from cocotb.triggers import ClockCycles
         await ClockCycles(self.clock, self.poll_cycles)
+
+    async def wait_irq(self) -> None:
+        from cocotb.triggers import RisingEdge
+        for _ in range(self.poll_cycles):
+            if self.irq is not None and self.irq.value:
+                return
+            await RisingEdge(self.clock)

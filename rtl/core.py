@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from amaranth.hdl import Cat, Module, Signal, signed, unsigned
+from amaranth.hdl import Cat, Module, Mux, Signal, signed, unsigned
 from amaranth.lib import data, wiring
 from amaranth.lib.wiring import In, Out
 
@@ -78,6 +78,10 @@ class Core(wiring.Component):
         unmapped addresses answer SLVERR.
     m_axi : Out(Axi4Signature), only with ``frame_store="ddr"``
         The frame history in external memory (:class:`~.ddr_history.DdrHistory`).
+    irq : Out(1)
+        Interrupt, level, active high: high from the cycle after a cause of
+        ``IRQ_PENDING`` is set while enabled in ``IRQ_ENABLE`` until it is cleared or
+        disabled (:data:`~.regmap.IRQ_CAUSES`).
     """
 
     @classmethod
@@ -116,6 +120,7 @@ class Core(wiring.Component):
         }
         if build.frame_store == "ddr":
             members["m_axi"] = Out(self._pipe.signature.members["m_axi"].signature)
+        members["irq"] = Out(1)
         super().__init__(members)
 
     def elaborate(self, platform):
@@ -180,6 +185,21 @@ class Core(wiring.Component):
                      status.forest_dropped.eq(p.forest_dropped),
                      fs.pending.eq(p.forest_pending), fs.bank.eq(p.forest_bank),
                      fs.writable.eq(p.forest_writable), fs.overrun.eq(p.forest_overrun)]
+        # Interrupt causes: one cycle each (the bus error and the commit at their edges).
+        out_line = Signal(range(self._height))
+        frame_done = Signal()
+        with m.If(self.m_axis.tvalid & self.m_axis.tready & self.m_axis.tlast):
+            m.d.sync += out_line.eq(Mux(out_line == self._height - 1, 0, out_line + 1))
+            m.d.comb += frame_done.eq(out_line == self._height - 1)
+        was_pending, was_ddr_err = Signal(), Signal()
+        m.d.sync += [was_pending.eq(p.forest_pending),
+                     was_ddr_err.eq(status.bus_error)]
+        irq_set = reg["IRQ_PENDING"]
+        m.d.comb += [irq_set.frame_done.eq(frame_done),
+                     irq_set.malformed.eq(err.as_value() != 0),
+                     irq_set.bus_error.eq(status.bus_error & ~was_ddr_err),
+                     irq_set.forest_committed.eq(was_pending & ~p.forest_pending)]
+        m.d.sync += self.irq.eq((r.IRQ_PENDING & r.IRQ_ENABLE).any())
         # Run-time settings.
         m.d.comb += [
             p.threshold.eq(Cat(reg["THRESHOLD_LO"].code, reg["THRESHOLD_HI"].code)),

@@ -41,12 +41,12 @@ from .features import Features
 from .framer import FrameError
 
 __all__ = ["Field", "Register", "RegisterMap", "core_map", "ID", "VERSION",
-           "DATA_WIDTH", "ADDR_WIDTH"]
+           "DATA_WIDTH", "ADDR_WIDTH", "IRQ_CAUSES"]
 
 #: ``ID.id``: four ASCII characters, first in the top byte.
 ID = 0x54617546
-#: ``VERSION``: major, minor.
-VERSION = (0, 1)
+#: ``VERSION``: major, minor (minor 2: the interrupt registers).
+VERSION = (0, 2)
 #: The AXI4-Lite bus: 32-bit data, 8-bit byte addresses.
 DATA_WIDTH, ADDR_WIDTH = 32, 8
 
@@ -372,5 +372,24 @@ def core_map(cfg: Config) -> RegisterMap:
                                "levels (corrupt forest); its leaf read as 0"),
         ], "forest bank status"),
     ]
+    regs += [
+        Register("IRQ_ENABLE", 0x3C, "rw", _irq_fields(),
+                 "interrupt enables: irq is high while a pending cause is enabled"),
+        Register("IRQ_PENDING", 0x40, "w1c", _irq_fields(),
+                 "interrupt causes seen (whether enabled or not); write 1 to clear"),
+    ]
     return RegisterMap("tauflow", tuple(regs), "tauflow time-to-collision core: control "
                        "and status (AXI4-Lite, 32-bit data)")
+
+
+#: The interrupt causes, in bit order (IRQ_ENABLE and IRQ_PENDING).
+IRQ_CAUSES = {
+    "frame_done": "the last result beat of a frame left m_axis",
+    "malformed": "the framer mended a malformed input frame (a STATUS bit 0..3 cause)",
+    "bus_error": "the external frame store answered an error (STATUS.bus_error rose)",
+    "forest_committed": "a committed forest became active (FOREST_STATUS.pending fell)",
+}
+
+
+def _irq_fields() -> list[Field]:
+    return [Field(name, k, 1, doc) for k, (name, doc) in enumerate(IRQ_CAUSES.items())]

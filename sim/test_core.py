@@ -15,7 +15,9 @@ an energy threshold code the driver sets before the video starts), ``reads`` (of
 read after the last result), ``during`` (register traffic while streaming: ``[packet
 index, "w" or "r", offset, value]``, or ``[packet index, "threshold", 0, code]``, or
 ``[packet index, "forest", 0, 0]``: the driver loads ``forest_words`` (node words per
-tree) and commits; done once that packet has been taken), ``packets`` (optional: the lines to
+tree) and commits; done once that packet has been taken), ``irq`` (optional: interrupt
+causes the driver enables before the video; an interrupt handler then waits for
+``irq``, records and clears the pending causes), ``packets`` (optional: the lines to
 send, ``[pixels, sof]``, instead of ``frames``'), ``reset_at`` (optional: reset after
 that many packets, then send the rest), ``ram_bytes`` (0: no ``m_axi`` port).  Each line is sent as one AXI4-Stream
 packet (``tlast`` on its last pixel), ``tuser`` on the first pixel of each frame.
@@ -23,7 +25,8 @@ packet (``tlast`` on its last pixel), ``tuser`` on the first pixel of each frame
 Result (:func:`~tauflow.sim.runner.save_result`): ``beats`` (hex, one per result beat),
 ``tuser``, ``tlast`` (per beat), ``regs`` (offset -> [value, resp] of the reads),
 ``driver`` (after the last result, through the driver: ``probe`` (``Info`` fields),
-``counters``, ``status``, ``forest_status``, ``threshold``),
+``counters``, ``status``, ``forest_status``, ``threshold``), ``irq_events`` (per
+interrupt served: the cycle and the enabled causes pending),
 ``line_cycles`` (the cycle each result line arrived), ``resps`` (``[op, offset, resp]``
 of the traffic while streaming).
 """
@@ -74,7 +77,8 @@ class TB:
                                   dut.clk, dut.rst)
         self.axil = AxiLiteMaster(AxiLiteBus.from_prefix(dut, "s_axil", bus_separator="__"),
                                   dut.clk, dut.rst)
-        self.drv = AsyncTauflow(AxiLiteSim(self.axil, dut.clk), Config.from_dict(d["cfg"]))
+        self.drv = AsyncTauflow(AxiLiteSim(self.axil, dut.clk, irq=dut.irq),
+                                Config.from_dict(d["cfg"]))
         self.ram = None
         if d["ram_bytes"]:
             self.ram = AxiRam(AxiBus.from_prefix(dut, "m_axi", bus_separator="__"),
@@ -104,6 +108,17 @@ async def stream(dut):
     regs = {}
     if d.get("threshold") is not None:
         await tb.drv.set_threshold(int(d["threshold"]))
+    irq_events = []
+    handler = None
+    if d.get("irq"):
+        await tb.drv.enable_irq(*d["irq"])
+
+        async def serve():
+            while True:
+                causes = await tb.drv.wait_irq(max_polls=1 << 40)
+                irq_events.append([tb.cycle, causes])
+                await tb.drv.clear_irq(*causes)
+        handler = cocotb.start_soon(serve())
 
     frames = d["frames"]
     n, h, w = frames.shape
@@ -167,6 +182,8 @@ async def stream(dut):
         cyc.append(tb.cycle)
     await ClockCycles(dut.clk, 200)
     assert tb.sink.empty(), "more result beats than pixels"
+    if handler is not None:
+        handler.cancel()
     for off in d["reads"]:
         r = await tb.axil.read(int(off), 4)
         regs[str(off)] = [int.from_bytes(bytes(r.data), "little"), int(r.resp)]
@@ -177,4 +194,5 @@ async def stream(dut):
               "counters": await drv.counters(), "status": await drv.status(),
               "forest_status": await drv.forest_status(), "threshold": await drv.threshold()}
     save_result({"beats": [f"{v:x}" for v in beats], "tuser": tuser, "tlast": tlast,
-                 "regs": regs, "driver": driver, "line_cycles": cyc, "resps": resps})
+                 "regs": regs, "driver": driver, "irq_events": irq_events,
+                 "line_cycles": cyc, "resps": resps})

@@ -1,7 +1,8 @@
 """The C driver (driver/c/): compiled with ``-Wall -Wextra -Werror -pedantic`` against the
 header generated from the register description, with each back end (bare metal, Linux
 UIO and ``/dev/mem``); over a tracing back end (tests/c/trace_main.c) its register
-traffic for probe, threshold, status clearing, forest load and a frame wait is exactly
+traffic for probe, threshold, status and interrupt registers, forest load and a frame
+wait is exactly
 the Python driver's (which the core benches run against the RTL); the Linux back end
 maps a window of a file at a page-unaligned base and its writes land there.
 """
@@ -106,6 +107,8 @@ def test_same_traffic_as_the_python_driver(setup):
     drv.probe()
     drv.set_threshold(code)
     drv.clear_status()
+    drv.enable_irq("frame_done")
+    drv.clear_irq()
     assert drv.load_forest(words) == sum(map(len, words))
     with pytest.raises(DriverTimeout):
         drv.wait_frame(max_polls=3)

@@ -248,3 +248,32 @@ def test_mmio_errors(tmp_path):
     with UIO(tmp_path / "uio0", length=WINDOW) as u:
         u.write(4, 0xDEADBEEF)
         assert u.read(4) == 0xDEADBEEF
+
+
+def test_interrupt_registers():
+    """enable_irq / irq_pending / clear_irq / wait_irq on the block: a disabled cause is
+    pending but not waited for; an enabled one ends the wait, stays until cleared."""
+    cfg, _ = small_forest()
+    rmap = core_map(cfg)
+
+    async def bench(ctx, dut, drv):
+        await drv.enable_irq("frame_done", "forest_committed")
+        assert rmap["IRQ_ENABLE"].decode(ctx.get(dut.IRQ_ENABLE)) == {
+            "frame_done": 1, "malformed": 0, "bus_error": 0, "forest_committed": 1}
+        ctx.set(dut.IRQ_PENDING_set, rmap["IRQ_PENDING"].encode(malformed=1))
+        await ctx.tick()
+        ctx.set(dut.IRQ_PENDING_set, 0)
+        assert (await drv.irq_pending())["malformed"] == 1
+        with pytest.raises(DriverTimeout, match="no enabled interrupt within 2 polls"):
+            await drv.wait_irq(max_polls=2)
+        ctx.set(dut.IRQ_PENDING_set, rmap["IRQ_PENDING"].encode(frame_done=1))
+        await ctx.tick()
+        ctx.set(dut.IRQ_PENDING_set, 0)
+        assert await drv.wait_irq(max_polls=2) == ["frame_done"]
+        assert await drv.wait_irq(max_polls=2) == ["frame_done"]
+        await drv.clear_irq("frame_done")
+        assert {k for k, v in (await drv.irq_pending()).items() if v} == {"malformed"}
+        await drv.clear_irq()
+        assert not any((await drv.irq_pending()).values())
+
+    simulate(cfg, bench)

@@ -49,7 +49,7 @@ def offsets(cfg, build):
 
 def run_core(cfg, forest, frames, build, *, pause="none", seed=1, threshold=None,
              debug_mask=True, threshold_cfg=None, packets=None, reset_at=None, n_out=None,
-             during=None, forest_words=None):
+             during=None, forest_words=None, irq=None):
     """Stream ``frames`` (or the given ``packets``, whose mended frames ``frames`` then
     are) through the core; returns the harness result, the model's expected beats for
     ``frames``, the core frame shape and the register offsets."""
@@ -67,7 +67,7 @@ def run_core(cfg, forest, frames, build, *, pause="none", seed=1, threshold=None
             "n_out": n_out or n * h * w, "out_bytes": nb,
             "packets": packets, "reset_at": reset_at, "during": during,
             "pause": pause, "seed": seed, "threshold": threshold,
-            "forest_words": forest_words,
+            "forest_words": forest_words, "irq": irq,
             "reads": reads, "ram_bytes": ram,
             "timeout_cycles": 2000 + 200 * n * H * W}
     rdir = runner.run(dut, name=f"core-{cfg.name}-{build.name}-{w}x{h}-{build.frame_store}"
@@ -109,8 +109,14 @@ def test_core_looming(pause):
     cfg, forest = small_forest()
     frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
     build = QUICK.replace(debug=True)
-    res, want, shape, off = run_core(cfg, forest, frames, build, pause=pause, seed=3)
+    res, want, shape, off = run_core(cfg, forest, frames, build, pause=pause, seed=3,
+                                     irq=["frame_done"])
     check(cfg, build, res, want, shape, len(frames))
+    # One interrupt per frame, after its last result line.
+    events = res["irq_events"]
+    assert [c for _, c in events] == [["frame_done"]] * len(frames)
+    ends = res["line_cycles"][shape[0] - 1::shape[0]]
+    assert all(e >= t for (e, _), t in zip(events, ends))
     n = len(frames)
     drv = res["driver"]
     assert drv["probe"]["id"] == ID and drv["probe"]["version"] == list(VERSION)
@@ -298,7 +304,7 @@ def test_core_malformed_frames():
     n = len(frames)
     build = QUICK.replace(debug=True)
     res, want, shape, off = run_core(cfg, forest, frames, build, pause="random", seed=9,
-                                     packets=packets)
+                                     packets=packets, irq=["malformed", "frame_done"])
     got = np.array([int(x, 16) for x in res["beats"]], dtype=object).reshape(n, h * w)
     exp = pack(cfg, True, want).reshape(n, h * w)
     invalid = fixed.INVALID(cfg)
@@ -329,6 +335,10 @@ def test_core_malformed_frames():
     assert drv["counters"] == {"frames_in": n, "frames_out": n, "malformed": len(errors)}
     assert drv["status"] == ({e.name.lower(): 1 for e in E}
                              | {"bus_error": 0, "forest_dropped": 0})
+    events = [c for _, c in res["irq_events"]]
+    assert sum("frame_done" in c for c in events) == n
+    # Each malformed frame interrupts (malformations close together may share one).
+    assert len(bad) <= sum("malformed" in c for c in events) <= len(errors)
 
 
 def test_core_reset_mid_frame():
@@ -393,10 +403,12 @@ def test_core_register_traffic_while_streaming():
     frames = frames_of("looming", cfg, cfg.nt + 1, 32, 40)
     off = offsets(cfg, QUICK)
     rng = random.Random(4)
+    gap = max(off.values()) + 4                       # the first unmapped word
     harmless_w = [off[k] for k in ("ID", "VERSION", "FRAME_SIZE", "BUILD", "FRAMES_IN",
                                    "FRAMES_OUT", "MALFORMED", "STATUS", "FOREST_ADDR",
-                                   "FOREST_DATA_LO")] + [0x40, 0x80, 0xFC]
-    every = sorted(off.values()) + [0x40, 0xFC]
+                                   "FOREST_DATA_LO", "IRQ_ENABLE", "IRQ_PENDING")
+                  ] + [gap, 0x80, 0xFC]
+    every = sorted(off.values()) + [gap, 0xFC]
     during = []
     for k in range(0, len(frames) * 32, 3):
         if rng.random() < 0.5:
@@ -437,7 +449,8 @@ def test_core_forest_rewritten_while_streaming():
     k = (cfg.nt + 1) * h + 3                          # early in frame nt + 1
     build = QUICK.replace(debug=True)
     res, old, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=13,
-                                  during=[[k, "forest", 0, 0]], forest_words=qb.words())
+                                  during=[[k, "forest", 0, 0]], forest_words=qb.words(),
+                                  irq=["forest_committed"])
     new, _ = expected_results(cfg, forest_b, frames, True)
     first, which = switch_point(cfg, res, old, new, len(frames))
     assert "both" not in which, "the two forests should differ on every frame"
@@ -446,3 +459,4 @@ def test_core_forest_rewritten_while_streaming():
     assert not any(status.values()), f"STATUS {status}"
     fs = res["driver"]["forest_status"]
     assert (fs["pending"], fs["bank"], fs["overrun"]) == (0, 1, 0)
+    assert [c for _, c in res["irq_events"]] == [["forest_committed"]]

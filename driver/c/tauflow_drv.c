@@ -135,3 +135,18 @@ int tauflow_wait_frame(tauflow_dev_t *dev, uint32_t frames, unsigned long max_po
     }
     return TAUFLOW_ETIMEOUT;
 }
+
+void tauflow_enable_irq(tauflow_dev_t *dev, uint32_t mask)
+{
+    WR(IRQ_ENABLE, mask & TAUFLOW_IRQ_ALL);
+}
+
+uint32_t tauflow_irq_pending(tauflow_dev_t *dev)
+{
+    return RD(IRQ_PENDING);
+}
+
+void tauflow_clear_irq(tauflow_dev_t *dev, uint32_t mask)
+{
+    WR(IRQ_PENDING, mask & TAUFLOW_IRQ_ALL);
+}

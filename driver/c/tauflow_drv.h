@@ -68,6 +68,11 @@ typedef struct tauflow_counters {
      TAUFLOW__STATUS__EARLY_SOF_bm | TAUFLOW__STATUS__STRAY_bm |                        \
      TAUFLOW__STATUS__BUS_ERROR_bm | TAUFLOW__STATUS__FOREST_DROPPED_bm)
 
+/* IRQ_ENABLE / IRQ_PENDING: every interrupt cause. */
+#define TAUFLOW_IRQ_ALL                                                                 \
+    (TAUFLOW__IRQ_PENDING__FRAME_DONE_bm | TAUFLOW__IRQ_PENDING__MALFORMED_bm |         \
+     TAUFLOW__IRQ_PENDING__BUS_ERROR_bm | TAUFLOW__IRQ_PENDING__FOREST_COMMITTED_bm)
+
 const char *tauflow_strerror(int err);
 int tauflow_probe(tauflow_dev_t *dev, tauflow_info_t *info);
 uint64_t tauflow_threshold(tauflow_dev_t *dev);
@@ -84,6 +89,11 @@ int tauflow_load_forest(tauflow_dev_t *dev, const uint64_t *words, size_t stride
                         const size_t *nodes, unsigned n_trees, int commit);
 void tauflow_commit_forest(tauflow_dev_t *dev);
 int tauflow_wait_commit(tauflow_dev_t *dev, unsigned long max_polls);
+/* Enable exactly the causes of `mask` (TAUFLOW__IRQ_ENABLE__*_bm); irq is high while an
+ * enabled cause is pending. */
+void tauflow_enable_irq(tauflow_dev_t *dev, uint32_t mask);
+uint32_t tauflow_irq_pending(tauflow_dev_t *dev);
+void tauflow_clear_irq(tauflow_dev_t *dev, uint32_t mask);
 /* Wait until `frames` more result frames have begun (FRAMES_OUT). */
 int tauflow_wait_frame(tauflow_dev_t *dev, uint32_t frames, unsigned long max_polls);
 

@@ -6,7 +6,8 @@
  *   INIT: lines "offset value" (hex) preloading the window;
  *   WORDS: one line per tree, "n w0 w1 ... w(n-1)" (hex words);
  *   THRESHOLD: the energy threshold code to set (hex).
- * Runs probe, set_threshold, clear_status (all), load_forest (commit), wait_frame (1
+ * Runs probe, set_threshold, clear_status (all), enable_irq (frame_done), clear_irq
+ * (all), load_forest (commit), wait_frame (1
  * frame, 3 polls), printing each result as "= name value". */
 #include <inttypes.h>
 #include <stdio.h>
@@ -84,6 +85,8 @@ int main(int argc, char **argv)
            info.nt, info.n_trees, info.ddr, info.ttc_code_bits);
     tauflow_set_threshold(&dev, code);
     tauflow_clear_status(&dev, TAUFLOW_STATUS_ALL);
+    tauflow_enable_irq(&dev, TAUFLOW__IRQ_ENABLE__FRAME_DONE_bm);
+    tauflow_clear_irq(&dev, TAUFLOW_IRQ_ALL);
     printf("= load %d\n", tauflow_load_forest(&dev, words, MAX_NODES, nodes, n_trees, 1));
     printf("= wait %d\n", tauflow_wait_frame(&dev, 1, 3));
     return 0;
