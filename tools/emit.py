@@ -30,7 +30,7 @@ from tauflow.model.nodemem import memory_depth, node_word_bits, write_image
 
 from tauflow.rtl.core import ID, VERSION, Core, out_layout
 from tauflow.rtl.pipeline import BUILDS
-from tauflow.rtl.regmap import core_map
+from tauflow.rtl.regmap import IRQ_CAUSES, core_map
 
 from . import regs as regs_files
 from .netlist import TOP
@@ -85,6 +85,9 @@ def _datasheet(cfg, build, width, height, model, regmap) -> str:
     ]
     if build.frame_store == "ddr":
         lines.append("- `m_axi__*`: AXI4 master to the frame history in external memory.")
+    lines.append("- `irq`: interrupt, level, active high, while a cause pending in "
+                 "`IRQ_PENDING` is enabled in `IRQ_ENABLE` (" + ", ".join(
+                     f"`{c}`" for c in IRQ_CAUSES) + ").")
     lines += ["", "## Registers", "", "Generated from the register description (C header, "
               "SystemRDL, IP-XACT, HTML in `regs/`).", "", regmap.markdown(), ""]
     return "\n".join(lines)
