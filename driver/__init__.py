@@ -10,6 +10,9 @@ description (:func:`tauflow.rtl.regmap.core_map`), runs through two front ends:
   ``read`` / ``write`` / ``idle`` are coroutines: :class:`~.cocotb.AxiLiteSim`
   (cocotbext-axi's ``AxiLiteMaster`` in a cocotb simulation).
 
+:func:`~.results.decode_results` turns the result stream a DMA wrote to memory into numpy
+arrays (TTC code, seconds, valid; the flow and divergence of debug builds).
+
 A back end may also have ``idle()`` (let one poll interval pass; default: none) and
 ``wait_irq()`` (return when the core's ``irq`` is high or a poll interval has passed;
 default: ``idle()``), and raises :class:`BusError` for a response other than OKAY.

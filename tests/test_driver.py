@@ -277,3 +277,36 @@ def test_interrupt_registers():
         assert not any((await drv.irq_pending()).values())
 
     simulate(cfg, bench)
+
+
+@pytest.mark.parametrize("debug", [False, True])
+def test_decode_results(debug):
+    """Result beats packed by the beat layout decode back to the fields, as numpy arrays
+    of frames, lines and pixels; signed flow fields keep their sign."""
+    from amaranth.hdl import Shape
+
+    from tauflow.driver.results import decode_results
+    from tauflow.rtl.core import out_layout
+    cfg, _ = small_forest()
+    lay = out_layout(cfg, debug)
+    rng = np.random.default_rng(1)
+    n, h, w = 2, 3, 5
+    want = {}
+    word = np.zeros(n * h * w, dtype=object)
+    for name, f in lay:
+        if name == "pad":
+            continue
+        signed = Shape.cast(f.shape).signed
+        lo, hi = (-(1 << (f.width - 1)), 1 << (f.width - 1)) if signed else (0, 1 << f.width)
+        v = rng.integers(lo, hi, n * h * w)
+        want[name] = v.reshape(n, h, w)
+        word = word + ((v.astype(object) & ((1 << f.width) - 1)) << f.offset)
+    nb = lay.size // 8
+    buf = b"".join(int(x).to_bytes(nb, "little") for x in word)
+    got = decode_results(buf, cfg=cfg, debug=debug, width=w, height=h)
+    for name, v in want.items():
+        assert np.array_equal(got[name], v.astype(bool) if name == "valid" else v), name
+    assert got["seconds"].shape == (n, h, w)
+    assert np.isnan(got["seconds"][got["ttc"] == fixed.INVALID(cfg)]).all()
+    with pytest.raises(ValueError, match="not whole frames"):
+        decode_results(buf[:-1], cfg=cfg, debug=debug, width=w, height=h)
