@@ -227,6 +227,27 @@ def test_memory_image_round_trips(real_features, tmp_path):
     assert da.max() <= cfg.max_depth
 
 
+def test_node_memory_is_in_preorder(real_features):
+    """The trainer numbers nodes best first; the node memory renumbers them in preorder
+    (left child = next word, so only the right child is stored) and walks to the same
+    leaves.  A forest whose left child is not the next node has no memory image."""
+    cfg, forest, fm, x = real_features
+    qf = fm.qforest
+    split = forest.feature >= 0
+    assert (forest.left[split] != np.nonzero(split)[1] + 1).any()    # not preorder as trained
+    t, k = np.nonzero(qf.feature >= 0)
+    assert np.array_equal(qf.left[t, k], k + 1)
+    old = preorder(forest)[3]
+    n = np.arange(forest.feature.shape[0])[:, None]
+    assert np.array_equal(np.sort(qf.leaf[qf.feature < 0]),
+                          np.sort(quantize(forest.value[n, old], cfg.fx.leaf)[qf.feature < 0]))
+    bad = QuantForest(*(a.copy() for a in (qf.feature, qf.threshold, qf.left, qf.right,
+                                           qf.leaf, qf.n_nodes)), cfg)
+    bad.left[0, 0] = 2
+    with pytest.raises(ValueError, match="tree 0 node 0: left child 2"):
+        bad.words()
+
+
 def test_quantised_thresholds_make_the_float_comparisons(real_features):
     """On codes the fixed model produces, ``code <= T`` equals ``code / scale <= t``."""
     cfg, forest, fm, x = real_features
