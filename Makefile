@@ -7,7 +7,7 @@ JOBS    ?= 2
 
 export PYTHONHASHSEED := 0
 
-.PHONY: all venv verilog formal notebook report report-sweep test regress eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
+.PHONY: all venv verilog ip formal notebook report report-sweep test regress eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
         ablate sweep stages clean
 
 all: eval
@@ -22,6 +22,9 @@ $(STAMP): pyproject.toml
 
 verilog: $(STAMP)
 	$(PY) -m tauflow.tools.emit --out build/verilog
+
+ip: $(STAMP)
+	$(PY) -m tauflow.tools.ip --out build/ip
 
 report: $(STAMP)
 	$(PY) -m tauflow.tools.report --out build/report

@@ -12,7 +12,11 @@ paper's parameters, the shipped forest and its TTC calibration) at 320 x 240:
 - ``core.md``: parameters, ports, stream formats and the register map (every register
   and field, from the register description :func:`tauflow.rtl.regmap.core_map`);
 - ``regs/``: the register description's generated files (:mod:`.regs`: SystemRDL, C
-  header, Markdown and HTML documentation, IP-XACT memory map).
+  header, Markdown and HTML documentation, IP-XACT memory map);
+- ``core.json``: the parameters above and the core's ports by interface
+  (:func:`interfaces`), which ``tauflow.tools.ip`` packages.
+
+``--forest FILE`` builds the core for another forest file (its configuration).
 """
 
 from __future__ import annotations
@@ -23,9 +27,12 @@ import sys
 import time
 from pathlib import Path
 
+from amaranth.hdl import Shape
+from amaranth.lib import wiring
+
 from tauflow.model import fixed
 from tauflow.model.config import DEFAULT
-from tauflow.model.forest import ForestError, load_default
+from tauflow.model.forest import Forest, ForestError, load_default
 from tauflow.model.nodemem import memory_depth, node_word_bits, write_image
 
 from tauflow.rtl.core import ID, VERSION, Core, out_layout
@@ -35,7 +42,7 @@ from tauflow.rtl.regmap import IRQ_CAUSES, core_map
 from . import regs as regs_files
 from .netlist import TOP
 
-__all__ = ["emit", "main"]
+__all__ = ["emit", "interfaces", "main"]
 
 
 
@@ -93,11 +100,42 @@ def _datasheet(cfg, build, width, height, model, regmap) -> str:
     return "\n".join(lines)
 
 
+def interfaces(core) -> dict:
+    """The core's top-level ports by interface, from its signature: member name ->
+    ``{"signature": class name, "flow": "in" | "out", "ports": {member path: [Verilog
+    port, "in" | "out", width]}}``; a plain port (``irq``) has the path ``""``.  The flow
+    is the member's as the core sees it (``In``: the core is the interface's slave or
+    sink).  Verilog port names are Amaranth's: the path joined by ``__``."""
+    out = {}
+    for name, member in core.signature.members.items():
+        ports = {}
+        for path, m, _ in core.signature.flatten(core):
+            if path[0] != name:
+                continue
+            ports["__".join(path[1:])] = ["__".join(path), m.flow.value.lower(),
+                                          Shape.cast(m.shape).width]
+        sig = None
+        if member.is_signature:
+            sig = member.signature
+            if isinstance(sig, wiring.FlippedSignature):
+                sig = sig.flip()
+            sig = type(sig).__name__
+        out[name] = {"signature": sig, "flow": member.flow.value.lower(), "ports": ports}
+    return out
+
+
 def emit(out: Path, *, width: int = 320, height: int = 240, build_name: str = "default",
          frame_store: str | None = None, downsample: int | None = None,
-         debug: bool = False) -> dict:
-    """Write the core and its files into ``out``; returns what was written."""
-    cfg = DEFAULT
+         debug: bool = False, forest: Path | None = None) -> dict:
+    """Write the core and its files into ``out``; returns what was written (also in
+    ``core.json``).  ``forest``: a forest file (``.npz``) instead of the shipped default
+    forest; the core then has that forest's configuration."""
+    if forest is None:
+        cfg = DEFAULT
+        the_forest = load_default(cfg)
+    else:
+        the_forest = Forest.load(forest)
+        cfg = the_forest.config
     build = BUILDS[build_name]
     changes = {"debug": debug}
     if frame_store is not None:
@@ -105,8 +143,7 @@ def emit(out: Path, *, width: int = 320, height: int = 240, build_name: str = "d
     if downsample is not None:
         changes["downsample"] = downsample
     build = build.replace(**changes)
-    core = Core.from_forest(load_default(cfg), cfg=cfg, width=width, height=height,
-                            build=build)
+    core = Core.from_forest(the_forest, cfg=cfg, width=width, height=height, build=build)
     model = core.model
     from amaranth.back import verilog
     out.mkdir(parents=True, exist_ok=True)
@@ -122,7 +159,8 @@ def emit(out: Path, *, width: int = 320, height: int = 240, build_name: str = "d
     regs_files.export(out / "regs", regmap)
     info = {"top": TOP, "width": width, "height": height, "build": build.name,
             "frame_store": build.frame_store, "downsample": build.downsample,
-            "debug": build.debug, "verilog_bytes": len(text)}
+            "debug": build.debug, "clock_mhz": build.clock_mhz, "config": cfg.name,
+            "verilog_bytes": len(text), "interfaces": interfaces(core)}
     (out / "core.json").write_text(json.dumps(info, indent=1) + "\n")
     return info
 
@@ -136,6 +174,7 @@ def main(argv=None) -> int:
     p.add_argument("--frame-store", choices=["onchip", "ddr"])
     p.add_argument("--downsample", type=int, choices=[1, 2, 4])
     p.add_argument("--debug", action="store_true", help="results carry vx, vy, div_s")
+    p.add_argument("--forest", help="a forest file (.npz) instead of the shipped one")
     a = p.parse_args(argv)
     try:
         w, h = (int(v) for v in a.size.lower().split("x"))
@@ -144,7 +183,8 @@ def main(argv=None) -> int:
         return 2
     try:
         info = emit(Path(a.out), width=w, height=h, build_name=a.build,
-                    frame_store=a.frame_store, downsample=a.downsample, debug=a.debug)
+                    frame_store=a.frame_store, downsample=a.downsample, debug=a.debug,
+                    forest=a.forest)
     except (ValueError, ForestError, OSError) as e:
         print(f"tauflow emit: {e}", file=sys.stderr)
         return 2
