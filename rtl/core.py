@@ -185,19 +185,18 @@ class Core(wiring.Component):
                      status.forest_dropped.eq(p.forest_dropped),
                      fs.pending.eq(p.forest_pending), fs.bank.eq(p.forest_bank),
                      fs.writable.eq(p.forest_writable), fs.overrun.eq(p.forest_overrun)]
-        # Interrupt causes: one cycle each (the bus error and the commit at their edges).
+        # Interrupt causes: one cycle each (the commit at its edge).
         out_line = Signal(range(self._height))
         frame_done = Signal()
         with m.If(self.m_axis.tvalid & self.m_axis.tready & self.m_axis.tlast):
             m.d.sync += out_line.eq(Mux(out_line == self._height - 1, 0, out_line + 1))
             m.d.comb += frame_done.eq(out_line == self._height - 1)
-        was_pending, was_ddr_err = Signal(), Signal()
-        m.d.sync += [was_pending.eq(p.forest_pending),
-                     was_ddr_err.eq(status.bus_error)]
+        was_pending = Signal()
+        m.d.sync += was_pending.eq(p.forest_pending)
         irq_set = reg["IRQ_PENDING"]
         m.d.comb += [irq_set.frame_done.eq(frame_done),
                      irq_set.malformed.eq(err.as_value() != 0),
-                     irq_set.bus_error.eq(status.bus_error & ~was_ddr_err),
+                     irq_set.bus_error.eq(status.bus_error),
                      irq_set.forest_committed.eq(was_pending & ~p.forest_pending)]
         m.d.sync += self.irq.eq((r.IRQ_PENDING & r.IRQ_ENABLE).any())
         # Run-time settings.

@@ -110,9 +110,14 @@ class DdrHistory(wiring.Component):
         (normal non-cacheable bufferable), ``awprot`` / ``arprot`` 0, ``*lock`` 0,
         ``*qos`` 0; ``bready`` and ``rready`` always high.
     error : Out(1)
-        Sticky (until reset): a read beat came back with ``rresp`` other than OKAY or
-        with ``rlast`` not on the burst's last beat, or a write response with ``bresp``
-        other than OKAY.  The stream goes on regardless (with whatever data came back).
+        High for one cycle per error (the cycle after it arrived): a read beat came back
+        with ``rresp`` other than OKAY or with ``rlast`` not on the burst's last beat,
+        or a write response with ``bresp`` other than OKAY (errors in the same cycle
+        share one).  Not sticky: whoever reports it keeps it (the core's
+        ``STATUS.bus_error``, write 1 to clear).  The stream goes on regardless (with
+        whatever data came back: a read's words go into its chunk's windows only; a
+        write's words are read back, as the memory kept them, by the next ``nt - 1``
+        frames).
     busy : Out(1)
         AXI transactions are outstanding or due: reads issued (or being issued) whose
         data has not all arrived, or chunks taken whose write response has not come
@@ -270,6 +275,7 @@ class DdrHistory(wiring.Component):
         r_j = counter(banks, "r_j")
         r_slot = counter(S, "r_slot")
         r_end = r_beat == BW - 1
+        m.d.sync += self.error.eq(0)
         with m.If(r_v):
             m.d.sync += r_beat.eq(wrap(r_beat, BW))
             with m.If(r_end):

@@ -386,7 +386,8 @@ def core_map(cfg: Config) -> RegisterMap:
 IRQ_CAUSES = {
     "frame_done": "the last result beat of a frame left m_axis",
     "malformed": "the framer mended a malformed input frame (a STATUS bit 0..3 cause)",
-    "bus_error": "the external frame store answered an error (STATUS.bus_error rose)",
+    "bus_error": "the external frame store answered an error response on m_axi (each "
+                 "error sets it, as it sets STATUS.bus_error)",
     "forest_committed": "a committed forest became active (FOREST_STATUS.pending fell)",
 }
 

@@ -8,15 +8,16 @@ Test data (:func:`tauflow.sim.runner.load_data`): ``config`` (``"default"`` or `
 ``stall_in``, ``stall_out``, ``seed`` (:meth:`~tauflow.sim.streams.Stall.named`);
 ``axi_pause`` (``"none"``, ``"periodic"`` or ``"random"``: pause generators on all five
 channels of the RAM); ``timeout`` (cycles); ``fault`` (``"none"``, ``"read"``,
-``"write"``: make the RAM answer one beat with SLVERR).  The RAM starts filled with
-seeded random bytes.
+``"write"``: make the RAM answer one beat with SLVERR, :mod:`tauflow.sim.faults`).  The
+RAM starts filled with seeded random bytes.
 
 Checks: every output beat (window, ``full``, ``sof`` / ``eol``) exactly, nothing left
 over, every input taken; then, once ``busy`` is low, each bank's memory content (the
-last frame written to it, 16-bit little-endian sign-extended words) and ``error`` (0,
-or 1 after a fault).  Result (:func:`~tauflow.sim.runner.save_result`): ``cycles``
-(first input to last output transfer), ``pixels``, ``steady`` (cycles per output beat
-over the middle half of the stream), ``first_out``.  Throughout, the master's AXI
+last frame written to it, 16-bit little-endian sign-extended words) and the cycles
+``error`` was high (none, or one after a fault).  Result
+(:func:`~tauflow.sim.runner.save_result`): ``cycles`` (first input to last output
+transfer), ``pixels``, ``steady`` (cycles per output beat over the middle half of the
+stream), ``first_out``.  Throughout, the master's AXI
 channels are checked to hold ``valid`` and the payload until ``ready``.
 """
 
@@ -33,6 +34,7 @@ from cocotbext.axi import AxiBus, AxiRam
 
 from tauflow.model.config import DEFAULT, small_config
 from tauflow.rtl.layouts import dog_layout, history_layout
+from tauflow.sim.faults import Fault, FaultyMemory
 from tauflow.sim.runner import load_data, save_result
 from tauflow.sim.streams import Stall, StreamSink, StreamSource
 
@@ -75,6 +77,7 @@ class TB:
         self.period_ns = 10
         self.violations: list[str] = []
         self.waits = 0      # cycles a master's valid waited for ready (the check's reach)
+        self.errors = 0     # cycles error was high
 
     async def start(self):
         """Clock, reset held while the RAM model and the stream ports come up (so the
@@ -125,30 +128,14 @@ class TB:
                 if v and not int(ready.value):
                     waiting[ch] = payload
                     self.waits += 1
+            self.errors += int(dut.error.value)
 
     def inject(self, kind: str, address: int) -> list:
         """The RAM answers the first read or write of the beat holding ``address`` with
-        SLVERR, once (a read returns zeros, a write is dropped), by replacing the RAM's
-        per-beat access hooks (``_read`` / ``_write`` of its read and write interfaces:
-        cocotbext-axi has no public fault injection).  Returns a list that gets the
-        beat's ``(address, bytes)`` when it happens."""
-        ram = self.ram
-        hit = []
-        if kind == "read":
-            async def bad_read(addr, length):
-                if addr <= address < addr + length and not hit:
-                    hit.append((addr, length))
-                    raise OSError("injected read fault")
-                return ram.read(addr % ram.size, length)
-            ram.read_if._read = bad_read
-        elif kind == "write":
-            async def bad_write(addr, data):
-                if addr <= address < addr + len(data) and not hit:
-                    hit.append((addr, len(data)))
-                    raise OSError("injected write fault")
-                ram.write(addr % ram.size, data)
-            ram.write_if._write = bad_write
-        return hit
+        SLVERR, once (a read returns zeros, a write is dropped).  Returns the list of
+        beats hit (:attr:`~tauflow.sim.faults.FaultyMemory.hits`)."""
+        return FaultyMemory(self.ram, [Fault(kind, lo=address, hi=address + 1,
+                                             limit=1)]).hits
 
 
 @cocotb.test()
@@ -183,7 +170,7 @@ async def ddr_history_stream(dut):
     if d["fault"] == "write" and hit:
         # The dropped beat keeps the memory's initial words, which frames 2 .. nt read
         # back (the low cfg.fx.dog bits, signed) in place of frame 1's.
-        addr, length = hit[0]
+        addr, length = hit[0]["addr"], hit[0]["length"]
         first = (addr - base - 2 * pixels) // 2
         lost = np.arange(first, first + length // 2)
         old = np.frombuffer(tb.initial[addr:addr + length], dtype="<i2").astype(np.int64)
@@ -225,12 +212,11 @@ async def ddr_history_stream(dut):
                                f"{tb.violations[:3]}")
     if d["axi_pause"] != "none":
         assert tb.waits, "the RAM's pauses never made the master wait"
-    err = int(dut.error.value)
     if d["fault"] == "none":
-        assert err == 0, "error set without a fault"
+        assert tb.errors == 0, "error set without a fault"
     else:
         assert hit, f"the injected {d['fault']} fault was never hit"
-        assert err == 1, f"error not set after a {d['fault']} fault"
+        assert tb.errors == 1, f"error high {tb.errors} cycles after one {d['fault']} fault"
 
     cin, cout = np.array(tb.src.cycles), np.array(tb.sink.cycles)
     q1, q3 = len(cout) // 4, 3 * len(cout) // 4
