@@ -21,6 +21,11 @@ causes the driver enables before the video; an interrupt handler then waits for
 send, ``[pixels, sof]``, instead of ``frames``'), ``reset_at`` (optional: reset after
 that many packets, then send the rest), ``ram_bytes`` (0: no ``m_axi`` port).  Each line is sent as one AXI4-Stream
 packet (``tlast`` on its last pixel), ``tuser`` on the first pixel of each frame.
+``faults`` (optional, with ``ram_bytes``): error responses of the RAM
+(:mod:`tauflow.sim.faults` spec strings).  After the last result: ``clear_status``
+(optional: STATUS fields the driver clears, then reads STATUS again), ``irq_after``
+(optional: causes the driver enables, then clears, the ``irq`` line sampled
+``IRQ_SETTLE`` cycles after each).
 
 Result (:func:`~tauflow.sim.runner.save_result`): ``beats`` (hex, one per result beat),
 ``tuser``, ``tlast`` (per beat), ``regs`` (offset -> [value, resp] of the reads),
@@ -28,7 +33,12 @@ Result (:func:`~tauflow.sim.runner.save_result`): ``beats`` (hex, one per result
 ``counters``, ``status``, ``forest_status``, ``threshold``), ``irq_events`` (per
 interrupt served: the cycle and the enabled causes pending),
 ``line_cycles`` (the cycle each result line arrived), ``resps`` (``[op, offset, resp]``
-of the traffic while streaming).
+of the traffic while streaming), ``irq_edges`` (``[cycle, level]`` of every change of
+``irq``, sampled each cycle), ``end_cycle`` (the cycle the checks after the last result
+began), ``fault_hits`` (the RAM's beats answered with an error,
+:attr:`~tauflow.sim.faults.FaultyMemory.hits`), and in ``driver`` also ``irq_pending``,
+``status_cleared`` (with ``clear_status``) and ``irq_after`` (``irq`` once enabled,
+``irq`` once cleared, IRQ_PENDING then).
 """
 
 from __future__ import annotations
@@ -36,13 +46,14 @@ from __future__ import annotations
 import warnings
 
 import cocotb
-from cocotb.triggers import ClockCycles, RisingEdge
+from cocotb.triggers import ClockCycles, FallingEdge, RisingEdge
 from cocotbext.axi import (AxiBus, AxiLiteBus, AxiLiteMaster, AxiRam, AxiStreamBus,
                            AxiStreamFrame, AxiStreamSink, AxiStreamSource)
 
 from tauflow.driver import AsyncTauflow
 from tauflow.driver.simulation import AxiLiteSim
 from tauflow.model.config import Config
+from tauflow.sim.faults import FaultyMemory
 from tauflow.sim.runner import load_data, save_result
 from tauflow.sim.stalls import pattern
 from tauflow.sim.streams import clock_reset
@@ -57,6 +68,11 @@ PAUSES = {"periodic": pattern("periodic", go=3, stall=2), "random": pattern("ran
           "long": pattern("long", go_min=200, go_max=1000, stall_min=2000, stall_max=6000)}
 
 
+#: Cycles after a register write that changes ``irq`` before sampling it: the write's
+#: response, then the registered ``irq`` (rtl/core.py), with margin.
+IRQ_SETTLE = 8
+
+
 def pauses(kind: str, seed: int):
     """cocotbext-axi pause generator (``True``: pause) of the pattern ``kind``."""
     return (not go for go in PAUSES[kind].decisions(seed))
@@ -66,10 +82,13 @@ class TB:
     def __init__(self, dut, d):
         self.dut, self.d = dut, d
         self.cycle = 0
+        self.irq_edges = []
+        self.faults = None
 
     async def start(self):
         await clock_reset(self.dut)
         cocotb.start_soon(self._count())
+        cocotb.start_soon(self._watch_irq())
         dut, d = self.dut, self.d
         self.src = AxiStreamSource(AxiStreamBus.from_prefix(dut, "s_axis", bus_separator="__"),
                                    dut.clk, dut.rst)
@@ -83,6 +102,8 @@ class TB:
         if d["ram_bytes"]:
             self.ram = AxiRam(AxiBus.from_prefix(dut, "m_axi", bus_separator="__"),
                               dut.clk, dut.rst, size=d["ram_bytes"])
+            if d.get("faults"):
+                self.faults = FaultyMemory(self.ram, d["faults"], cycle=lambda: self.cycle)
         if d["pause"] != "none":
             s = d["seed"]
             other = "random" if d["pause"] == "long" else d["pause"]
@@ -98,6 +119,15 @@ class TB:
         while True:
             await RisingEdge(self.dut.clk)
             self.cycle += 1
+
+    async def _watch_irq(self):
+        level = 0
+        while True:
+            await FallingEdge(self.dut.clk)
+            v = int(self.dut.irq.value)
+            if v != level:
+                self.irq_edges.append([self.cycle, v])
+                level = v
 
 
 @cocotb.test()
@@ -189,10 +219,24 @@ async def stream(dut):
         regs[str(off)] = [int.from_bytes(bytes(r.data), "little"), int(r.resp)]
     drv = tb.drv
     info = await drv.probe()
+    end_cycle = tb.cycle
     driver = {"probe": {"id": info.id, "version": list(info.version),
                         "frame": list(info.frame), "build": info.build},
               "counters": await drv.counters(), "status": await drv.status(),
-              "forest_status": await drv.forest_status(), "threshold": await drv.threshold()}
+              "forest_status": await drv.forest_status(), "threshold": await drv.threshold(),
+              "irq_pending": await drv.irq_pending()}
+    if d.get("clear_status"):
+        await drv.clear_status(*d["clear_status"])
+        driver["status_cleared"] = await drv.status()
+    if d.get("irq_after"):
+        await drv.enable_irq(*d["irq_after"])
+        await ClockCycles(dut.clk, IRQ_SETTLE)
+        on = int(dut.irq.value)
+        await drv.clear_irq(*d["irq_after"])
+        await ClockCycles(dut.clk, IRQ_SETTLE)
+        driver["irq_after"] = [on, int(dut.irq.value), await drv.irq_pending()]
     save_result({"beats": [f"{v:x}" for v in beats], "tuser": tuser, "tlast": tlast,
                  "regs": regs, "driver": driver, "irq_events": irq_events,
-                 "line_cycles": cyc, "resps": resps})
+                 "line_cycles": cyc, "resps": resps, "irq_edges": tb.irq_edges,
+                 "end_cycle": end_cycle,
+                 "fault_hits": tb.faults.hits if tb.faults else []})

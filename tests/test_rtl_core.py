@@ -49,14 +49,17 @@ def offsets(cfg, build):
 
 def run_core(cfg, forest, frames, build, *, pause="none", seed=1, threshold=None,
              debug_mask=True, threshold_cfg=None, packets=None, reset_at=None, n_out=None,
-             during=None, forest_words=None, irq=None):
+             during=None, forest_words=None, irq=None, faults=None, clear_status=None,
+             irq_after=None, dut=None):
     """Stream ``frames`` (or the given ``packets``, whose mended frames ``frames`` then
-    are) through the core; returns the harness result, the model's expected beats for
-    ``frames``, the core frame shape and the register offsets."""
+    are) through the core (``dut``, or the core of ``forest`` and ``build``); returns
+    the harness result, the model's expected beats for ``frames``, the core frame shape
+    and the register offsets."""
     n, H, W = frames.shape
     f = build.downsample
     h, w = H // f, W // f
-    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
+    if dut is None:
+        dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
     off = offsets(cfg, build)
     reads = [0xFC]
     nb = out_layout(cfg, build.debug).size // 8
@@ -67,7 +70,8 @@ def run_core(cfg, forest, frames, build, *, pause="none", seed=1, threshold=None
             "n_out": n_out or n * h * w, "out_bytes": nb,
             "packets": packets, "reset_at": reset_at, "during": during,
             "pause": pause, "seed": seed, "threshold": threshold,
-            "forest_words": forest_words, "irq": irq,
+            "forest_words": forest_words, "irq": irq, "faults": faults,
+            "clear_status": clear_status, "irq_after": irq_after,
             "reads": reads, "ram_bytes": ram,
             "timeout_cycles": 2000 + 200 * n * H * W}
     rdir = runner.run(dut, name=f"core-{cfg.name}-{build.name}-{w}x{h}-{build.frame_store}"
@@ -80,17 +84,23 @@ def run_core(cfg, forest, frames, build, *, pause="none", seed=1, threshold=None
     return res, want, (h, w), off
 
 
-def check(cfg, build, res, want, shape, n):
-    h, w = shape
+def got_beats(cfg, build, res, want) -> np.ndarray:
+    """The result beats of ``res``, masked like :func:`pack`'s (the flow before the
+    first whole window is don't-care)."""
     got = np.array([int(x, 16) for x in res["beats"]], dtype=object)
-    exp = pack(cfg, build.debug, want)
     if build.debug:
-        # Flow before the first whole window is don't-care: compare it masked like `exp`.
         lay = out_layout(cfg, True)
         for name in ("vx", "vy", "div_s"):
             f = lay[name]
             mask = ((1 << f.width) - 1) << f.offset
             got = np.where(want["known"], got, got & ~mask)
+    return got
+
+
+def check(cfg, build, res, want, shape, n):
+    h, w = shape
+    got = got_beats(cfg, build, res, want)
+    exp = pack(cfg, build.debug, want)
     record_count(len(got), n * h * w)
     assert len(got) == n * h * w
     bad = np.flatnonzero(got != exp)
@@ -142,6 +152,86 @@ def test_core_ddr_frame_store(pause):
     check(cfg, build, res, want, shape, len(frames))
     assert not any(res["driver"]["status"].values())
     assert res["driver"]["probe"]["build"]["ddr"] == 1
+
+
+@pytest.mark.parametrize("op,enabled,resp", [("read", True, "slverr"),
+                                             ("write", False, "decerr")],
+                         ids=["read-enabled", "write-disabled"])
+def test_core_frame_store_bus_error(op, enabled, resp):
+    """The external frame store answers single beats in mid-frame with an error (reads:
+    SLVERR in two frames, the bus-error interrupt enabled; a write: DECERR, every
+    interrupt disabled): STATUS.bus_error is set, and clears when written 1;
+    IRQ_PENDING.bus_error is set by each error; ``irq`` rises after each error when the
+    cause is enabled (and falls when the handler clears it), stays low while it is
+    disabled and rises once it is enabled; every frame still gives its result frame,
+    framed as ever; the results of every frame that reads no faulty word
+    (rtl/ddr_history.py: a read's words go into its own chunk's windows, a failed
+    write's are read back by the next nt - 1 frames) are the model's, so the core
+    streams on exactly once the faulty words are out of its window."""
+    from tauflow.rtl.ddr_history import DdrHistory
+    from tauflow.sim.faults import Fault
+    cfg, forest = small_forest()
+    h, w = 32, 40
+    frames = frames_of("looming", cfg, cfg.nt + 2, h, w)
+    n = len(frames)
+    build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
+    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
+    axi = dut.signature.members["m_axi"].signature
+    read_bytes, write_bytes = DdrHistory.bytes_per_pixel(cfg)
+    per_frame = (read_bytes if op == "read" else write_bytes) * h * w // (axi.data_width // 8)
+    # Reads in the first two whole windows' frames; a write in frame 1, read back by
+    # frames 2 .. nt (so frame nt + 1 is exact again).
+    fault_frames = [cfg.nt - 1, cfg.nt] if op == "read" else [1]
+    affected = (set(fault_frames) if op == "read"
+                else {f + k for f in fault_frames for k in range(1, cfg.nt)})
+    beats = [f * per_frame + per_frame // 2 for f in fault_frames]
+    faults = [Fault(op, resp=resp, first=b, count=1) for b in beats]
+    res, want, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=14,
+                                   faults=[f.spec for f in faults],
+                                   irq=["bus_error"] if enabled else None,
+                                   clear_status=["bus_error"],
+                                   irq_after=None if enabled else ["bus_error"], dut=dut)
+    hits = res["fault_hits"]
+    assert [(x["op"], x["beat"], x["resp"]) for x in hits] == [(op, b, f.code)
+                                                             for b, f in zip(beats, faults)]
+
+    # Every frame in, its result frame out, framed; unaffected frames exact.
+    got = got_beats(cfg, build, res, want)
+    exp = pack(cfg, True, want)
+    record_count(len(got), n * h * w)
+    assert len(got) == n * h * w
+    k = np.arange(n * h * w)
+    assert res["tuser"] == (k % (h * w) == 0).astype(int).tolist()
+    assert res["tlast"] == (k % w == w - 1).astype(int).tolist()
+    got, exp = got.reshape(n, h * w), exp.reshape(n, h * w)
+    exact = [j for j in range(n) if j not in affected]
+    for j in exact:
+        assert np.array_equal(got[j], exp[j]), f"frame {j} reads no faulty word but differs"
+    assert max(exact) > max(affected), "no frame after the faulty words left the window"
+    assert any((exp[j] & 0xFF != fixed.INVALID(cfg)).any() for j in exact if j > max(affected))
+    record_beats(len(exact) * h * w)
+    drv = res["driver"]
+    assert drv["counters"] == {"frames_in": n, "frames_out": n, "malformed": 0}
+
+    # STATUS: the bus error alone, cleared by writing 1.
+    assert {f for f, v in drv["status"].items() if v} == {"bus_error"}
+    assert not any(drv["status_cleared"].values())
+
+    # The interrupt.
+    during = [e for e in res["irq_edges"] if e[0] < res["end_cycle"]]
+    if enabled:
+        # Rises after each error and falls once the handler has cleared the cause.
+        assert [v for _, v in during] == [1, 0] * len(hits), res["irq_edges"]
+        assert all(rise > x["cycle"] for (rise, _), x in zip(during[::2], hits))
+        assert [c for _, c in res["irq_events"]] == [["bus_error"]] * len(hits)
+        assert not drv["irq_pending"]["bus_error"]
+    else:
+        # Pending, but irq low until the cause is enabled; clearing it drops irq.
+        assert during == [], res["irq_edges"]
+        assert drv["irq_pending"]["bus_error"] == 1
+        on, off, pending = drv["irq_after"]
+        assert (on, off) == (1, 0)
+        assert pending["bus_error"] == 0
 
 
 def test_core_translation_threshold():
