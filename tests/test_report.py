@@ -270,7 +270,8 @@ def test_build_entry_small(tmp_path):
     from tauflow.rtl.pipeline import Target
     cfg, forest = small_forest()
     b = QUICK.replace(name="quick-entry", frame_store="ddr", target=Target(40, 32, 30.0))
-    e = report.build_entry(cfg, forest, b, out=tmp_path, frames=3, log=lambda *a: None)
+    e = report.build_entry(cfg, forest, b, out=tmp_path, route="full", frames=3,
+                           log=lambda *a: None)
     for k in ("name", "width", "height", "stride", "clock_mhz", "cycles_per_pixel", "fps",
               "simulated", "lut", "ff", "dsp", "ramb36", "xc7z045_percent"):
         assert k in e, k

@@ -514,6 +514,7 @@ def test_core_register_traffic_while_streaming():
     assert len(res["resps"]) == len(during)
 
 
+@pytest.mark.slow
 def test_core_long_backpressure():
     """The result sink stalls for thousands of cycles at a time (input and external
     memory paused at random too): nothing lost, duplicated or reordered; the input is

@@ -301,7 +301,8 @@ def test_forest_small(stall_in, stall_out, walkers, lanes):
 
 @pytest.mark.parametrize("stall_in,stall_out", STALL_CASES)
 @pytest.mark.parametrize("walkers,lanes", [(1, 1), pytest.param(2, 1, marks=pytest.mark.slow),
-                                           (2, 3)], ids=["w1-l1", "w2-l1", "w2-l3"])
+                                           pytest.param(2, 3, marks=pytest.mark.slow)],
+                         ids=["w1-l1", "w2-l1", "w2-l3"])
 def test_forest_default(stall_in, stall_out, walkers, lanes):
     cpp = run_stream_forest("default", walkers, lanes, stall_in, stall_out)
     if (walkers, lanes) == (2, 3) and stall_in == stall_out == "none":

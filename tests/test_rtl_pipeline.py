@@ -66,6 +66,7 @@ def check(res, want, shape):
     record_beats(n)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stall", STALLS)
 def test_pipeline_looming_debug(stall):
     cfg, forest = small_forest()
@@ -86,6 +87,7 @@ def test_pipeline_results_only(kind):
     check(res, want, shape)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stall", ["none", "random"])
 def test_pipeline_parallel_spatial(stall):
     """The parallel spatial stage (register windows, rtl/spatial_energy.py: the fast
