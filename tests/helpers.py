@@ -27,6 +27,7 @@ from tauflow.model.config import DEFAULT, Fmt, small_config
 from tauflow.model.fixed import FixedModel
 from tauflow.model.fixedpoint import saturate
 from tauflow.model.nodemem import QuantForest
+from tauflow.rtl.core import out_layout
 from tauflow.rtl.framer import FrameError
 from tauflow.rtl.pipeline import Build
 from tauflow.sim.stalls import STALLS
@@ -35,7 +36,7 @@ __all__ = ["QUICK", "small_forest", "image", "frames_of", "pixel_columns",
            "expected_results", "SETTINGS", "SETTING_IDS", "STALL_CASES", "random_qforest",
            "random_features", "small_set", "forest_cycles", "random_temporal",
            "real_temporal", "temporal_columns", "flow_config", "random_flow", "flow_set",
-           "div_set", "mend"]
+           "div_set", "mend", "pack", "got_beats"]
 
 
 # --- the pipeline and the core -------------------------------------------------------
@@ -357,3 +358,31 @@ def mend(packets, w: int, h: int):
             cur = None
     assert cur is None, "cases end with a whole frame"
     return frames, errors
+
+
+def pack(cfg, debug: bool, want: dict) -> np.ndarray:
+    """Expected ``tdata`` of every result beat."""
+    lay = out_layout(cfg, debug)
+    v = np.zeros(len(want["ttc"]), dtype=object)
+    for name, f in lay:
+        if name == "pad":
+            continue
+        col = np.asarray(want[name], dtype=np.int64)
+        if name in ("vx", "vy", "div_s"):
+            col = np.where(want["known"], col, 0)
+        mask = (1 << f.width) - 1
+        v = v + ((col.astype(object) & mask) << f.offset)
+    return v
+
+
+def got_beats(cfg, build, res, want) -> np.ndarray:
+    """The result beats of ``res``, masked like :func:`pack`'s (the flow before the
+    first whole window is don't-care)."""
+    got = np.array([int(x, 16) for x in res["beats"]], dtype=object)
+    if build.debug:
+        lay = out_layout(cfg, True)
+        for name in ("vx", "vy", "div_s"):
+            f = lay[name]
+            mask = ((1 << f.width) - 1) << f.offset
+            got = np.where(want["known"], got, got & ~mask)
+    return got

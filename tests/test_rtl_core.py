@@ -25,22 +25,7 @@ from tauflow.sim import runner
 from tauflow.sim.stalls import STALLS, pattern
 
 from conftest import record_beats, record_count
-from helpers import QUICK, expected_results, frames_of, mend, small_forest
-
-
-def pack(cfg, debug: bool, want: dict) -> np.ndarray:
-    """Expected ``tdata`` of every result beat."""
-    lay = out_layout(cfg, debug)
-    v = np.zeros(len(want["ttc"]), dtype=object)
-    for name, f in lay:
-        if name == "pad":
-            continue
-        col = np.asarray(want[name], dtype=np.int64)
-        if name in ("vx", "vy", "div_s"):
-            col = np.where(want["known"], col, 0)
-        mask = (1 << f.width) - 1
-        v = v + ((col.astype(object) & mask) << f.offset)
-    return v
+from helpers import QUICK, expected_results, frames_of, got_beats, mend, pack, small_forest
 
 
 def offsets(cfg, build):
@@ -82,19 +67,6 @@ def run_core(cfg, forest, frames, build, *, pause="none", seed=1, threshold=None
     want, _ = expected_results(threshold_cfg or cfg, forest, fixed.downsample(frames, f),
                                build.debug)
     return res, want, (h, w), off
-
-
-def got_beats(cfg, build, res, want) -> np.ndarray:
-    """The result beats of ``res``, masked like :func:`pack`'s (the flow before the
-    first whole window is don't-care)."""
-    got = np.array([int(x, 16) for x in res["beats"]], dtype=object)
-    if build.debug:
-        lay = out_layout(cfg, True)
-        for name in ("vx", "vy", "div_s"):
-            f = lay[name]
-            mask = ((1 << f.width) - 1) << f.offset
-            got = np.where(want["known"], got, got & ~mask)
-    return got
 
 
 def check(cfg, build, res, want, shape, n):
