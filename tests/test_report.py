@@ -235,6 +235,7 @@ def test_frame_rates_arithmetic():
     assert f["cycles_per_frame"] == round(throughput.frame_cycles(DEFAULT, BUILDS["fast"], 640, 480, 22.0))
 
 
+@pytest.mark.slow
 def test_report_files_small(tmp_path):
     """The whole report on the small configuration's 40 x 32 core: one flattened
     synthesis, a short simulation; the files and their structure."""

@@ -79,7 +79,7 @@ def test_pipeline_looming_debug(stall):
     assert valid.any() and (~valid[want["known"]]).any()
 
 
-@pytest.mark.parametrize("kind", ["looming", "translation"])
+@pytest.mark.parametrize("kind", [pytest.param("looming", marks=pytest.mark.slow), "translation"])
 def test_pipeline_results_only(kind):
     cfg, forest = small_forest()
     frames = frames_of(kind, cfg, cfg.nt + 2, 32, 40)
