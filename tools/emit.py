@@ -165,26 +165,38 @@ def emit(out: Path, *, width: int = 320, height: int = 240, build_name: str = "d
     return info
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m tauflow.tools.emit", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", default="build/verilog")
+def add_core_arguments(p: argparse.ArgumentParser) -> None:
+    """The options that choose the core: ``--size``, ``--build``, ``--frame-store``,
+    ``--downsample``, ``--debug``, ``--forest`` (:func:`core_options` reads them)."""
     p.add_argument("--size", default="320x240", help="core frame WxH (default 320x240)")
     p.add_argument("--build", default="default", choices=sorted(BUILDS))
     p.add_argument("--frame-store", choices=["onchip", "ddr"])
     p.add_argument("--downsample", type=int, choices=[1, 2, 4])
     p.add_argument("--debug", action="store_true", help="results carry vx, vy, div_s")
     p.add_argument("--forest", help="a forest file (.npz) instead of the shipped one")
-    a = p.parse_args(argv)
+
+
+def core_options(a) -> dict:
+    """:func:`emit`'s keyword arguments from :func:`add_core_arguments`' options;
+    ``ValueError`` for a ``--size`` that is not ``WxH``."""
     try:
         w, h = (int(v) for v in a.size.lower().split("x"))
     except ValueError:
-        print(f"tauflow emit: --size must be WxH, got {a.size!r}", file=sys.stderr)
-        return 2
+        raise ValueError(f"--size must be WxH, got {a.size!r}") from None
+    return dict(width=w, height=h, build_name=a.build, frame_store=a.frame_store,
+                downsample=a.downsample, debug=a.debug, forest=a.forest)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m tauflow.tools.emit", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default="build/verilog")
+    add_core_arguments(p)
+    a = p.parse_args(argv)
     try:
-        info = emit(Path(a.out), width=w, height=h, build_name=a.build,
-                    frame_store=a.frame_store, downsample=a.downsample, debug=a.debug,
-                    forest=a.forest)
+        opts = core_options(a)
+        w, h = opts["width"], opts["height"]
+        info = emit(Path(a.out), **opts)
     except (ValueError, ForestError, OSError) as e:
         print(f"tauflow emit: {e}", file=sys.stderr)
         return 2

@@ -534,22 +534,10 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="build/ip")
     p.add_argument("--from", dest="source", help="package a folder `tauflow.tools.emit` "
                                                  "wrote instead of emitting the core")
-    p.add_argument("--size", default="320x240", help="core frame WxH (default 320x240)")
-    p.add_argument("--build", default="default", choices=sorted(BUILDS))
-    p.add_argument("--frame-store", choices=["onchip", "ddr"])
-    p.add_argument("--downsample", type=int, choices=[1, 2, 4])
-    p.add_argument("--debug", action="store_true", help="results carry vx, vy, div_s")
-    p.add_argument("--forest", help="a forest file (.npz) instead of the shipped one")
+    emitter.add_core_arguments(p)
     a = p.parse_args(argv)
     try:
-        w, h = (int(v) for v in a.size.lower().split("x"))
-    except ValueError:
-        print(f"tauflow ip: --size must be WxH, got {a.size!r}", file=sys.stderr)
-        return 2
-    try:
-        opts = {} if a.source else dict(
-            width=w, height=h, build_name=a.build, frame_store=a.frame_store,
-            downsample=a.downsample, debug=a.debug, forest=a.forest)
+        opts = {} if a.source else emitter.core_options(a)
         paths = package(Path(a.out), source=a.source, **opts)
     except (ValueError, ForestError, OSError) as e:
         print(f"tauflow ip: {e}", file=sys.stderr)
