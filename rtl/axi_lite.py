@@ -11,7 +11,7 @@ from amaranth.lib import wiring
 from amaranth.lib.wiring import In, Out
 from amaranth.utils import exact_log2
 
-__all__ = ["ACCESS", "OKAY", "SLVERR", "AxiLiteSignature", "Reg", "Registers",
+__all__ = ["ACCESS", "OKAY", "SLVERR", "AxiLiteSignature", "Reg", "Registers", "check_name",
            "register_map"]
 
 #: Register access kinds (see :class:`Reg`).
@@ -20,6 +20,14 @@ ACCESS = ("ro", "rw", "wo", "w1c")
 OKAY, SLVERR = 0b00, 0b10
 
 _NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+
+
+def check_name(what: str, name) -> None:
+    """``ValueError`` unless ``name`` is a plain identifier (a letter, then letters,
+    digits and ``_``; not a Python keyword): register and field names become C, Python
+    and SystemRDL identifiers."""
+    if not isinstance(name, str) or not _NAME.fullmatch(name) or keyword.iskeyword(name):
+        raise ValueError(f"{what} name {name!r} is not a plain identifier")
 
 
 class AxiLiteSignature(wiring.Signature):
@@ -140,9 +148,7 @@ class Reg:
     doc: str = ""
 
     def __post_init__(self):
-        if not isinstance(self.name, str) or not _NAME.fullmatch(self.name) \
-                or keyword.iskeyword(self.name):
-            raise ValueError(f"register name {self.name!r} is not a plain identifier")
+        check_name("register", self.name)
         if self.access not in ACCESS:
             raise ValueError(f"register {self.name}: access {self.access!r} is not one of "
                              f"{ACCESS}")

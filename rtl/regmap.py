@@ -25,8 +25,6 @@ ignore writes.
 
 from __future__ import annotations
 
-import keyword
-import re
 from dataclasses import dataclass
 
 from amaranth.hdl import unsigned
@@ -36,7 +34,7 @@ from tauflow.model import fixed
 from tauflow.model.config import Config
 from tauflow.model.nodemem import node_word_bits
 
-from .axi_lite import ACCESS, Reg
+from .axi_lite import ACCESS, Reg, check_name
 from .features import Features
 from .framer import FrameError
 
@@ -49,14 +47,6 @@ ID = 0x54617546
 VERSION = (0, 2)
 #: The AXI4-Lite bus: 32-bit data, 8-bit byte addresses.
 DATA_WIDTH, ADDR_WIDTH = 32, 8
-
-_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
-
-
-def _check_name(what: str, name) -> None:
-    if not isinstance(name, str) or not _NAME.fullmatch(name) or keyword.iskeyword(name):
-        raise ValueError(f"{what} name {name!r} is not a plain identifier")
-
 
 @dataclass(frozen=True)
 class Field:
@@ -73,7 +63,7 @@ class Field:
     reset: int = 0
 
     def __post_init__(self):
-        _check_name("field", self.name)
+        check_name("field", self.name)
         if not isinstance(self.lsb, int) or self.lsb < 0:
             raise ValueError(f"field {self.name}: lsb {self.lsb!r} is not a non-negative "
                              f"integer")
@@ -108,7 +98,7 @@ class Register:
     doc: str = ""
 
     def __post_init__(self):
-        _check_name("register", self.name)
+        check_name("register", self.name)
         if self.access not in ACCESS:
             raise ValueError(f"register {self.name}: access {self.access!r} is not one of "
                              f"{ACCESS}")
@@ -196,7 +186,7 @@ class RegisterMap:
     addr_width: int = ADDR_WIDTH
 
     def __post_init__(self):
-        _check_name("register map", self.name)
+        check_name("register map", self.name)
         regs = tuple(sorted(self.registers, key=lambda r: r.offset))
         object.__setattr__(self, "registers", regs)
         names, offsets = set(), set()
