@@ -38,11 +38,12 @@ from pathlib import Path
 
 from tauflow.model import fixed
 from tauflow.model.config import DEFAULT, Config
-from tauflow.model.nodemem import QuantForest, memory_depth, node_word_bits, read_image
+from tauflow.model.forest import ForestError
+from tauflow.model.nodemem import QuantForest, check_words, read_image
 from tauflow.rtl.regmap import ID, VERSION, RegisterMap, core_map
 
-__all__ = ["DriverError", "BusError", "DriverTimeout", "Info", "Operations", "Tauflow",
-           "AsyncTauflow"]
+__all__ = ["DriverError", "BusError", "DriverTimeout", "ForestError", "Info", "Operations",
+           "Tauflow", "AsyncTauflow"]
 
 
 class DriverError(Exception):
@@ -93,7 +94,8 @@ _IDLE, _WAIT_IRQ = _Idle(), _WaitIrq()
 def _words_of(forest, cfg: Config) -> list[list[int]]:
     """Node words per tree of a forest given as a :class:`QuantForest`, a
     :class:`~tauflow.model.forest.Forest`, a forest file (``.npz``), a node memory image
-    folder (:func:`~tauflow.model.nodemem.write_image`) or a list of word lists."""
+    folder (:func:`~tauflow.model.nodemem.write_image`) or a list of word lists; a file
+    or folder is checked as it is read (:class:`ForestError`)."""
     from tauflow.model.forest import Forest
     if isinstance(forest, (str, Path)):
         path = Path(forest)
@@ -102,10 +104,11 @@ def _words_of(forest, cfg: Config) -> list[list[int]]:
         if forest.config != cfg:
             raise DriverError("the forest was trained for another configuration than the "
                               "driver's (Tauflow(..., cfg=forest.config))")
+        forest.check()
         forest = QuantForest.from_forest(forest, cfg)
     if isinstance(forest, QuantForest):
         return forest.words()
-    return [[int(w) for w in tree] for tree in forest]
+    return [list(tree) for tree in forest]
 
 
 class Operations:
@@ -219,21 +222,18 @@ class Operations:
         commit it (``commit``): the core switches to it at the next frame
         (:meth:`wait_commit`).  ``forest``: a :class:`QuantForest`, a ``Forest``, a forest
         file (``.npz``), a node memory image folder, or a list of node word lists.
-        Raises :class:`DriverError` if the forest does not fit the core (tree count,
-        words per tree, word width), the memories are not writable now, or the core
-        dropped a word; returns the number of words written."""
+        Raises :class:`~tauflow.model.forest.ForestError` (a ``ValueError``, one line)
+        for a malformed forest (:func:`~tauflow.model.nodemem.check_words`: word width,
+        words per tree, a child outside the tree, depth or splits over the bounds, ...)
+        and :class:`DriverError` if it has another number of trees than the core; both
+        before any register access.  Raises :class:`DriverError` too if the memories are
+        not writable now or the core dropped a word; returns the number of words
+        written."""
         words = _words_of(forest, self.cfg)
         if len(words) != self.cfg.n_trees:
             raise DriverError(f"the forest has {len(words)} trees, the core "
                               f"{self.cfg.n_trees}")
-        depth, bits = memory_depth(self.cfg), node_word_bits(self.cfg)
-        for t, tree in enumerate(words):
-            if len(tree) > depth:
-                raise DriverError(f"tree {t} has {len(tree)} nodes, the node memory "
-                                  f"{depth} words")
-            bad = [w for w in tree if not 0 <= w < 1 << bits]
-            if bad:
-                raise DriverError(f"tree {t}: node word {bad[0]:#x} is not {bits} bits")
+        check_words(words, self.cfg)
         if not (yield from self._rd("FOREST_STATUS"))["writable"]:
             raise DriverError("the node memories are not writable now (a commit pending, "
                               "or one bank while the video streams)")

@@ -21,6 +21,7 @@ reference it is tested against.
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,8 +29,8 @@ import numpy as np
 
 from .config import Config
 
-__all__ = ["Forest", "CompiledTrees", "FORMAT", "VERSION", "default_forest_path",
-           "load_default"]
+__all__ = ["Forest", "ForestError", "CompiledTrees", "FORMAT", "VERSION", "check_trees",
+           "default_forest_path", "load_default"]
 
 FORMAT = "tauflow-forest"
 VERSION = 1
@@ -189,34 +190,91 @@ class Forest:
 
     @classmethod
     def load(cls, path) -> "Forest":
+        """Read a forest file and check it (:meth:`check`); any fault is a
+        :class:`ForestError` naming the file, one line."""
         try:
             with np.load(path, allow_pickle=False) as z:
-                if str(z["format"]) != FORMAT:
-                    raise ForestError(f"{path}: not a tauflow forest file")
+                if "format" not in z.files or str(z["format"]) != FORMAT:
+                    raise ForestError("not a tauflow forest file")
                 if int(z["version"]) != VERSION:
-                    raise ForestError(f"{path}: forest format version {int(z['version'])}, "
+                    raise ForestError(f"forest format version {int(z['version'])}, "
                                       f"this tauflow reads version {VERSION}")
                 stored = json.loads(str(z["config"]))
                 stored.pop("fx", None)  # formats are the build's (older files kept them)
                 cfg = Config.from_dict(stored)
                 f = cls(z["feature"], z["threshold"], z["left"], z["right"], z["value"],
                         z["n_nodes"], cfg, json.loads(str(z["meta"])))
-        except (OSError, KeyError, ValueError) as e:
-            if isinstance(e, ForestError):
-                raise
-            raise ForestError(f"cannot read forest {path}: {e}") from None
-        f.check()
+            f.check()
+        except ForestError as e:
+            raise ForestError(f"{path}: {e}") from None
+        except (OSError, KeyError, ValueError, TypeError, EOFError, zipfile.BadZipFile) as e:
+            msg = " ".join(str(e).split()) or type(e).__name__
+            raise ForestError(f"cannot read forest {path}: {msg}") from None
         return f
 
     def check(self) -> None:
-        """Structural checks: the bounds that the hardware relies on."""
-        cfg = self.config
-        if (self.n_splits() > cfg.max_splits).any():
-            raise ForestError(f"a tree has more than {cfg.max_splits} splits")
-        if (self.depths() > cfg.max_depth).any():
-            raise ForestError(f"a tree is deeper than {cfg.max_depth}")
-        if self.feature.max() >= cfg.n_inputs:
-            raise ForestError("a split uses a feature index beyond the configuration's")
+        """Structural checks (:func:`check_trees`: the bounds the hardware relies on),
+        and the value arrays' shapes."""
+        for name in ("threshold", "value"):
+            if np.shape(getattr(self, name)) != np.shape(self.feature):
+                raise ForestError(f"{name} has shape {np.shape(getattr(self, name))}, "
+                                  f"feature {np.shape(self.feature)}")
+        check_trees(self.feature, self.left, self.right, self.n_nodes, self.config)
+
+
+def check_trees(feature, left, right, n_nodes, cfg: Config) -> None:
+    """The one structural check of a forest, whatever its form (a forest file's arrays,
+    :class:`~tauflow.model.nodemem.QuantForest`'s decoded node words): ``feature``,
+    ``left``, ``right`` ``(T, N)`` node arrays (``feature`` < 0 at a leaf, whose children
+    are not read), ``n_nodes`` ``(T,)``.  Each tree must be one tree from node 0 over
+    exactly its ``n_nodes`` nodes (every child inside, each node reached once), at most
+    ``cfg.max_depth`` splits deep, at most ``cfg.max_splits`` splits, every split on a
+    feature index below ``cfg.n_inputs``.  Raises :class:`ForestError` (one line) at the
+    first violation."""
+    feature, left, right = (np.asarray(a) for a in (feature, left, right))
+    n_nodes = np.asarray(n_nodes)
+    if (feature.ndim != 2 or left.shape != feature.shape or right.shape != feature.shape
+            or n_nodes.shape != feature.shape[:1]):
+        raise ForestError(f"node arrays of shapes feature {feature.shape}, left {left.shape}, "
+                          f"right {right.shape}, n_nodes {n_nodes.shape}: not one (trees, "
+                          f"nodes) layout")
+    T, N = feature.shape
+    if T == 0:
+        raise ForestError("the forest has no trees")
+    for t in range(T):
+        n = int(n_nodes[t])
+        if not 1 <= n <= N:
+            raise ForestError(f"tree {t}: node count {n}, not within 1..{N}")
+        depth = np.full(n, -1, np.int64)
+        depth[0], stack, splits = 0, [0], 0
+        while stack:
+            i = stack.pop()
+            f = int(feature[t, i])
+            if f < 0:
+                continue
+            if f >= cfg.n_inputs:
+                raise ForestError(f"tree {t} node {i}: feature {f}, the configuration has "
+                                  f"{cfg.n_inputs} inputs")
+            splits += 1
+            if depth[i] + 1 > cfg.max_depth:
+                raise ForestError(f"tree {t} is deeper than the bound {cfg.max_depth} "
+                                  f"(node {i} splits at depth {int(depth[i])})")
+            for c in (int(left[t, i]), int(right[t, i])):
+                if not 0 <= c < n:
+                    raise ForestError(f"tree {t} node {i}: child {c} outside the tree "
+                                      f"(nodes 0..{n - 1})")
+                if depth[c] >= 0:
+                    raise ForestError(f"tree {t} node {i}: child {c} reached twice "
+                                      f"(not a tree)")
+                depth[c] = depth[i] + 1
+                stack.append(c)
+        if splits > cfg.max_splits:
+            raise ForestError(f"tree {t} has {splits} splits, more than the bound "
+                              f"{cfg.max_splits}")
+        lost = np.flatnonzero(depth < 0)
+        if lost.size:
+            raise ForestError(f"tree {t}: node {int(lost[0])} not reached from the root "
+                              f"(node count {n})")
 
 
 def default_forest_path(cfg: Config | None = None) -> Path:

@@ -32,9 +32,14 @@ import numpy as np
 
 from .config import Config
 from .fixedpoint import quantize, saturate
+from .forest import ForestError, check_trees
 
 __all__ = ["QuantForest", "feature_scale", "preorder", "write_image", "read_image", "node_word_bits",
-           "memory_depth"]
+           "memory_depth", "check_words", "IMAGE_FORMAT", "IMAGE_VERSION"]
+
+#: ``forest.json``'s ``format`` and ``version``.
+IMAGE_FORMAT = "tauflow-node-memory"
+IMAGE_VERSION = 2
 
 
 def memory_depth(cfg: Config) -> int:
@@ -233,7 +238,7 @@ def write_image(qf: QuantForest, folder) -> Path:
     for k, tree in enumerate(words):
         (folder / f"tree_{k:02d}.hex").write_text("".join(f"{v:0{digits}x}\n" for v in tree))
     fx = qf.config.fx
-    meta = {"format": "tauflow-node-memory", "version": 2, "trees": len(words),
+    meta = {"format": IMAGE_FORMAT, "version": IMAGE_VERSION, "trees": len(words),
             "word_bits": bits, "depth": memory_depth(qf.config),
             "fields_msb_first": {"feature": fx.node_feature_bits,
                                  "threshold": fx.feature.width,
@@ -247,14 +252,102 @@ def write_image(qf: QuantForest, folder) -> Path:
     return folder
 
 
+def check_words(words, cfg: Config) -> QuantForest:
+    """Check node words per tree (lists of ints) for the node memories of ``cfg`` and
+    return them decoded: each tree 1 .. :func:`memory_depth` words, each word
+    :func:`node_word_bits` wide, a leaf's child field zero and its value within the leaf
+    format, a split's right child after it; then the tree structure and bounds
+    (:func:`~tauflow.model.forest.check_trees`).  Raises
+    :class:`~tauflow.model.forest.ForestError` (one line) at the first fault: the one
+    check every path that reads or writes node words makes (:func:`read_image`, the
+    driver's forest load)."""
+    fx = cfg.fx
+    a, w = fx.node_addr_bits, fx.feature.width
+    bits, depth = node_word_bits(cfg), memory_depth(cfg)
+    leaf_id = (1 << fx.node_feature_bits) - 1
+    if not len(words):
+        raise ForestError("the forest has no trees")
+    for t, tree in enumerate(words):
+        if not 1 <= len(tree) <= depth:
+            raise ForestError(f"tree {t} has {len(tree)} nodes, the node memory 1..{depth}")
+        for i, word in enumerate(tree):
+            if not isinstance(word, (int, np.integer)) or isinstance(word, bool):
+                raise ForestError(f"tree {t} node {i}: {word!r} is not an integer word")
+            word = int(word)
+            if not 0 <= word < 1 << bits:
+                raise ForestError(f"tree {t} node {i}: word {word:#x} is not {bits} bits")
+            field = (word >> a) & ((1 << w) - 1)
+            field -= (field >> (w - 1)) << w
+            if word >> (w + a) == leaf_id:
+                if word & ((1 << a) - 1):
+                    raise ForestError(f"tree {t} node {i}: a leaf with child field "
+                                      f"{word & ((1 << a) - 1)}, not 0")
+                if not fx.leaf.min <= field <= fx.leaf.max:
+                    raise ForestError(f"tree {t} node {i}: leaf value {field} beyond "
+                                      f"{fx.leaf} ({fx.leaf.min}..{fx.leaf.max})")
+            elif (word & ((1 << a) - 1)) <= i:
+                raise ForestError(f"tree {t} node {i}: right child {word & ((1 << a) - 1)} "
+                                  f"not after its parent (nodes are in preorder)")
+    qf = QuantForest.from_words([[int(v) for v in tree] for tree in words], cfg)
+    check_trees(qf.feature, qf.left, qf.right, qf.n_nodes, cfg)
+    return qf
+
+
 def read_image(folder, cfg: Config) -> QuantForest:
+    """The node memory image in ``folder`` (:func:`write_image`), checked
+    (:func:`check_words`, and ``forest.json`` against the files): any fault is a
+    :class:`~tauflow.model.forest.ForestError` naming the folder, one line."""
     folder = Path(folder)
-    meta = json.loads((folder / "forest.json").read_text())
-    if (meta.get("format") != "tauflow-node-memory" or meta.get("version") != 2
-            or meta.get("word_bits") != node_word_bits(cfg)):
-        raise ValueError(f"{folder}: not a node memory image for this configuration")
+    try:
+        return _read_image(folder, cfg)
+    except ForestError as e:
+        raise ForestError(f"{folder}: {e}") from None
+
+
+def _read_image(folder: Path, cfg: Config) -> QuantForest:
+    try:
+        meta = json.loads((folder / "forest.json").read_text())
+    except OSError as e:
+        raise ForestError(f"cannot read forest.json ({e.strerror})") from None
+    except ValueError as e:
+        raise ForestError(f"forest.json is not JSON ({e})") from None
+    if not isinstance(meta, dict) or meta.get("format") != IMAGE_FORMAT:
+        got = meta.get("format") if isinstance(meta, dict) else None
+        raise ForestError(f"not a tauflow node memory image (format {got!r})")
+    if meta.get("version") != IMAGE_VERSION:
+        raise ForestError(f"node memory image version {meta.get('version')!r}, this "
+                          f"tauflow reads version {IMAGE_VERSION}")
+    if meta.get("word_bits") != node_word_bits(cfg):
+        raise ForestError(f"{meta.get('word_bits')!r}-bit node words, the configuration's "
+                          f"are {node_word_bits(cfg)} bits")
+    trees, counts = meta.get("trees"), meta.get("n_nodes")
+    if not isinstance(trees, int) or trees < 1:
+        raise ForestError(f"forest.json: trees {trees!r}, not a positive count")
+    if not (isinstance(counts, list) and len(counts) == trees):
+        raise ForestError(f"forest.json: n_nodes {counts!r}, not one count per tree "
+                          f"({trees})")
     words = []
-    for k in range(meta["trees"]):
-        lines = (folder / f"tree_{k:02d}.hex").read_text().split()
-        words.append([int(v, 16) for v in lines])
-    return QuantForest.from_words(words, cfg)
+    for k in range(trees):
+        name = f"tree_{k:02d}.hex"
+        try:
+            lines = (folder / name).read_text().split()
+        except OSError as e:
+            raise ForestError(f"cannot read {name} ({e.strerror})") from None
+        if len(lines) != counts[k]:
+            raise ForestError(f"{name} holds {len(lines)} words, forest.json says "
+                              f"{counts[k]!r}")
+        try:
+            words.append([int(v, 16) for v in lines])
+        except ValueError:
+            bad = next(j for j, v in enumerate(lines) if not _is_hex(v))
+            raise ForestError(f"{name} line {bad + 1}: {lines[bad]!r} is not a hex "
+                              f"word") from None
+    return check_words(words, cfg)
+
+
+def _is_hex(v: str) -> bool:
+    try:
+        int(v, 16)
+    except ValueError:
+        return False
+    return True

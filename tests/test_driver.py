@@ -15,6 +15,7 @@ from amaranth.sim import Simulator
 from tauflow.driver import AsyncTauflow, BusError, DriverError, DriverTimeout, Tauflow
 from tauflow.driver.mmio import MMIO, UIO, WINDOW
 from tauflow.model import fixed
+from tauflow.model.forest import ForestError
 from tauflow.model.nodemem import QuantForest, write_image
 from tauflow.rtl.axi_lite import OKAY, Registers
 from tauflow.rtl.regmap import ADDR_WIDTH, ID, VERSION, core_map
@@ -165,7 +166,7 @@ def test_load_forest_refused():
     async def bench(ctx, dut, drv):
         with pytest.raises(DriverError, match=f"has 3 trees, the core {cfg.n_trees}"):
             await drv.load_forest(qf.words()[:3])
-        with pytest.raises(DriverError, match="is not 52 bits|is not \\d+ bits"):
+        with pytest.raises(ForestError, match="is not \\d+ bits"):
             await drv.load_forest([[1 << 60]] * cfg.n_trees)
         ctx.set(dut.FOREST_STATUS, 0)
         with pytest.raises(DriverError, match="not writable now"):
@@ -173,7 +174,7 @@ def test_load_forest_refused():
         ctx.set(dut.FOREST_STATUS, rmap["FOREST_STATUS"].encode(writable=1))
         ctx.set(dut.STATUS_set, rmap["STATUS"].encode(forest_dropped=1))
         with pytest.raises(DriverError, match="dropped node words"):
-            await drv.load_forest([[0]] * cfg.n_trees)
+            await drv.load_forest(qf)
         ctx.set(dut.STATUS_set, 0)
         ctx.set(dut.FOREST_STATUS, rmap["FOREST_STATUS"].encode(writable=1, pending=1))
         with pytest.raises(DriverTimeout, match="still pending after 4 polls"):
