@@ -171,20 +171,41 @@ def _rate(results, n: int) -> tuple[float, float]:
     return k / dt, dt
 
 
+def _rates_alternate(model, frames, n: int, jobs) -> tuple[float, float, float]:
+    """(frames/s compiled, frames/s NumPy form, seconds) of ``n`` output frames after
+    the first, both streams fed the same frames one after the other (each frame's two
+    pushes back to back), so a shared machine's load falls on both alike."""
+    nt = model.cfg.nt
+    t = [0.0, 0.0]
+    with model.stream(jobs, fast=True) as new, model.stream(jobs, fast=False) as old:
+        for k, f in enumerate(frames[:nt + n]):
+            for i, s in enumerate((new, old)):
+                t0 = time.perf_counter()
+                s.push(f)
+                if k >= nt:
+                    t[i] += time.perf_counter() - t0
+    return n / t[0], n / t[1], t[0]
+
+
 def cmd_bench(args) -> int:
     from .sequences import translation
     from .data import eval_image
 
     cfg = DEFAULT
     model = _model(args, cfg)
-    n_ref = 0 if args.no_reference else args.reference_frames
+    n_ref = args.reference_frames or (2 if args.reference else 0)
     n = 0 if args.reference else args.frames
     frames = translation(eval_image("Army"), 2.0, 1.0, cfg.nt + max(n, n_ref)).frames
     size = f"{frames.shape[2]}x{frames.shape[1]}"
     line = f"{args.model} model:"
-    if n:
+    if n and args.no_previous:
         rate, dt = _rate(model.run(frames, jobs=args.jobs), n)
         line += f" {rate:.3f} frames/s at {size} (streaming, steady state, {n} frames, {dt:.1f} s)"
+    elif n:
+        rate, prev, dt = _rates_alternate(model, frames, n, args.jobs)
+        line += (f" {rate:.3f} frames/s at {size} (streaming, steady state, {n} frames, "
+                 f"{dt:.1f} s); previous NumPy stream {prev:.3f} frames/s (same frames, "
+                 f"alternately); {rate / prev:.2f}x")
     if n_ref:
         ref, dt = _rate(model.run_reference(frames), n_ref)
         line += (f"{';' if n else ''} reference (direct form) {ref:.3f} frames/s"
@@ -348,13 +369,15 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_fixed)
 
     sp = sub.add_parser("bench", help="frames per second of the model at 320x240, "
-                                      "streaming and (same run) the direct reference form")
+                                      "streaming and (same run) the previous NumPy stream")
     sp.add_argument("--frames", type=int, default=20, help="frames timed (streaming)")
-    sp.add_argument("--reference-frames", type=int, default=2,
-                    help="frames timed through the reference (direct form)")
+    sp.add_argument("--reference-frames", type=int, default=0,
+                    help="frames timed through the direct form too (run_reference)")
     g = sp.add_mutually_exclusive_group()
-    g.add_argument("--reference", action="store_true", help="time the reference only")
-    g.add_argument("--no-reference", action="store_true", help="skip the reference")
+    g.add_argument("--reference", action="store_true",
+                   help="time the direct form only (2 frames unless --reference-frames)")
+    g.add_argument("--no-previous", action="store_true",
+                   help="skip the previous NumPy stream")
     sp.add_argument("--jobs", type=int, help="threads (default: up to 2)")
     common(sp, jobs=False)
     sp.set_defaults(func=cmd_bench)

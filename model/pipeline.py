@@ -182,17 +182,20 @@ class FloatModel:
         """The :class:`FrameResult` of a full window of DoG frames."""
         return self.from_flow(index, *self.flow_from_dogs(dogs, reference=reference))
 
-    def stream(self, jobs: int | None = None, keep_energies: bool = False):
-        """A :class:`~tauflow.model.stream.Stream`: push frames one at a time."""
+    def stream(self, jobs: int | None = None, keep_energies: bool = False,
+               fast: bool = True):
+        """A :class:`~tauflow.model.stream.Stream`: push frames one at a time
+        (``fast``: the compiled per-pixel kernels; false: the NumPy form they replaced)."""
         from .stream import Stream
-        return Stream(self, jobs, keep_energies)
+        return Stream(self, jobs, keep_energies, fast)
 
-    def run(self, frames, progress=None, every: int = 1, jobs: int | None = None):
+    def run(self, frames, progress=None, every: int = 1, jobs: int | None = None,
+            fast: bool = True):
         """Yield a :class:`FrameResult` for each frame from the ``nt``-th on (every
         ``every``-th of them only, when set), one frame at a time through a
-        :class:`~tauflow.model.stream.Stream` (``jobs`` threads)."""
+        :class:`~tauflow.model.stream.Stream` (``jobs`` threads, ``fast`` kernels)."""
         nt = self.cfg.nt
-        with self.stream(jobs) as s:
+        with self.stream(jobs, fast=fast) as s:
             for k, f in enumerate(frames):
                 res = s.push(f, compute=k >= nt - 1 and (k - nt + 1) % every == 0)
                 if res is not None:

@@ -16,7 +16,11 @@ stream needs and does each input frame's work once:
   imaginary part;
 * features and the forest walk per block of rows, on ``jobs`` threads (BLAS, NumPy's
   large-array loops and scikit-learn's tree walk release the GIL), the forest by
-  scikit-learn's compiled tree code (:class:`~tauflow.model.forest.CompiledTrees`).
+  scikit-learn's compiled tree code (:class:`~tauflow.model.forest.CompiledTrees`);
+* (``fast``, the default) each block's energies, features and the fixed model's
+  roundings in one compiled pass per pixel (:mod:`~tauflow.model.kernels`), bit-identical
+  to the NumPy form (``fast=False``, kept as the reference of ``tauflow bench`` and of
+  ``tests/test_model_stream.py``).
 
 The fixed-point stream computes exactly what :mod:`~tauflow.model.fixed`'s stage
 functions compute: every product is of integers held in float64, every accumulator
@@ -191,7 +195,11 @@ class _Channel:
         self.t = np.zeros((n1, S, self.nb2 * b + L - 1))
         #: Gauss outputs, padded along the Gabor axis
         self.mid = np.zeros((self.nb1 * b + L - 1, S, self.nb2 * b))
-        self.feat = np.empty((eng.own, n1, n2), np.float32)
+        if eng.fast:
+            #: forest inputs, pixel-major (the compiled kernels' layout)
+            self.featp = np.empty((n1, n2, eng.own), np.float32)
+        else:
+            self.feat = np.empty((eng.own, n1, n2), np.float32)
         self.speed = np.empty((n1, n2), np.int64 if eng.fixed else np.float64)
         self.ok = np.empty((n1, n2), bool)
         #: the energies of the last window, when the stream keeps them
@@ -206,7 +214,7 @@ class _Channel:
         out = self.mid[self.r + r0: self.r + r1].reshape((r1 - r0) * e.S, self.nb2, b)
         filter_last(self.t[r0:r1].reshape(-1, self.t.shape[2]), e.mg, out)
         if e.fixed:
-            _round_sat(_integral(out), e.sh["spatial_mid"], e.cfg.fx.spatial_mid)
+            e.round_sat(out, "spatial_mid")
 
     def gabor_block(self, j: int) -> None:
         """Gabor bank, energies, features (and, unless the channels are crossed, speed)
@@ -217,6 +225,9 @@ class _Channel:
         nr, n2 = r1 - r0, self.n2
         p = np.empty((2 * n * b, self.mid.shape[1] * self.mid.shape[2]))
         np.matmul(e.mgbl, self.mid[r0: r0 + b + 2 * self.r].reshape(b + 2 * self.r, -1), out=p)
+        if e.fast:
+            self._gabor_kernel(p.reshape(2 * n, b, S, -1), r0, r1)
+            return
         if e.fixed:
             _integral(p)
         p = p.reshape(2 * n, b, S, -1)
@@ -231,13 +242,30 @@ class _Channel:
         if not e.cfg.cross_channel:
             self.speed[r0:r1] = e.speed(x.T, en).reshape(nr, n2)
 
+    def _gabor_kernel(self, p: np.ndarray, r0: int, r1: int) -> None:
+        """:meth:`gabor_block` after the Gabor products ``p`` by the compiled kernels."""
+        e, n2, nr = self.eng, self.n2, r1 - r0
+        x = self.featp[r0:r1].reshape(nr * n2, e.own)
+        total = np.empty(nr * n2)
+        keep = self.energy is not None or e.model.method == "voting"
+        en = (self.energy[:, :, r0:r1] if self.energy is not None else
+              np.empty((2 * e.c + 1, e.nfs, nr, n2)) if keep else _NO_ENERGY)
+        e.kernel(p, nr, n2, x, total, en, keep)
+        self.ok[r0:r1] = (total >= e.thr).reshape(nr, n2)
+        if not e.cfg.cross_channel:
+            self.speed[r0:r1] = e.speed(x, en.reshape(e.nf, -1) if keep else None
+                                        ).reshape(nr, n2)
+
+
+_NO_ENERGY = np.empty((1, 1, 1, 1))
+
 
 class _Engine:
     """Buffers and filter matrices of one model for one frame size."""
 
-    def __init__(self, model, shape, keep: bool = False):
+    def __init__(self, model, shape, keep: bool = False, fast: bool = True):
         cfg: Config = model.cfg
-        self.model, self.cfg, self.keep = model, cfg, keep
+        self.model, self.cfg, self.keep, self.fast = model, cfg, keep, fast
         self.fixed = bool(model.is_fixed)
         self.h, self.w = h, w = shape
         b = BLOCK
@@ -275,9 +303,54 @@ class _Engine:
         # --- spatial ---------------------------------------------------------------------
         self.mg = band_matrix(gauss, b)                            # (K, b, 1)
         self.mgbl = _left(band_matrix(np.concatenate([gr, gi]), b))  # gr_s, then gi_s
+        if fast:
+            self._kernels()
         self.vert = _Channel(self, h, w)
         self.horiz = _Channel(self, w, h)
         self.inside = None
+
+    def _kernels(self) -> None:
+        """The compiled kernels (:mod:`~tauflow.model.kernels`) with this model's
+        constants bound: ``self.kernel`` (energies and features of a block),
+        ``self._rs`` (each stage's rounding: half, scale, saturation bounds)."""
+        from . import kernels
+        cfg = self.cfg
+        raw, opp = cfg.feature == "raw", bool(cfg.opponent)
+        if not self.fixed:
+            from .energy import RAW_SCALE
+
+            def kernel(p, nr, n2, x, total, en, keep):
+                kernels.energy_features_float(p, nr, n2, self.c, raw, opp, RAW_SCALE,
+                                              x, total, en, keep)
+            self.kernel = kernel
+            return
+        fx = cfg.fx
+        self._rs = {}
+        for stage, fmt in (("temporal", fx.temporal), ("spatial_mid", fx.spatial_mid),
+                           ("spatial", fx.spatial)):
+            s = self.sh[stage]
+            self._rs[stage] = (2.0 ** (s - 1) if s > 0 else 0.0, 2.0 ** -s,
+                               float(fmt.min), float(fmt.max))
+        table = _log2_bits_table(fx.log_mantissa, fx.log_frac)
+        sp = self._rs["spatial"]
+        raw_scale = 2.0 ** -fx.raw_shift if raw else 1.0
+
+        def kernel(p, nr, n2, x, total, en, keep):
+            if not kernels.energy_features_fixed(
+                    p, nr, n2, self.c, raw, opp, *sp, raw_scale, fx.feature.min,
+                    fx.feature.max, fx.log_mantissa, table, x, total, en, keep):
+                raise ArithmeticError("a product that should be an exact integer is not")
+        self.kernel = kernel
+
+    def round_sat(self, v: np.ndarray, stage: str) -> None:
+        """In place: check ``v`` integral, then round and saturate it as ``stage``'s
+        output (:func:`_integral`, :func:`_round_sat`; compiled when ``fast``)."""
+        if not self.fast:
+            _round_sat(_integral(v), self.sh[stage], getattr(self.cfg.fx, stage))
+            return
+        from .kernels import round_sat_checked
+        if not round_sat_checked(v.reshape(v.shape[0], v.shape[1], -1), *self._rs[stage]):
+            raise ArithmeticError("a product that should be an exact integer is not")
 
     # --- per frame -----------------------------------------------------------------------
     def dog(self, frame: np.ndarray) -> np.ndarray:
@@ -317,7 +390,7 @@ class _Engine:
             t = ch.interior()
             np.matmul(perm, ring, out=t)
             if self.fixed:
-                _round_sat(_integral(t), self.sh["temporal"], self.cfg.fx.temporal)
+                self.round_sat(t, "temporal")
 
     def energies(self, p: np.ndarray, e: np.ndarray) -> None:
         """Energies ``e`` ``(2c+1, nfs, rows, n2)`` (feature-major) from the products
@@ -402,6 +475,11 @@ class _Engine:
         """Speed of lines ``j * BLOCK ..`` of ``ch`` from both channels' features."""
         b = BLOCK
         r0, r1 = j * b, min(ch.n1, j * b + b)
+        if self.fast:
+            x = np.concatenate([ch.featp[r0:r1], other.featp[:, r0:r1].transpose(1, 0, 2)],
+                               axis=-1)
+            ch.speed[r0:r1] = self.speed(x.reshape(-1, x.shape[-1]), None).reshape(r1 - r0, -1)
+            return
         x = np.concatenate([ch.feat[:, r0:r1], other.feat[:, :, r0:r1].transpose(0, 2, 1)])
         ch.speed[r0:r1] = self.speed(x.reshape(x.shape[0], -1).T, None).reshape(r1 - r0, -1)
 
@@ -430,10 +508,12 @@ class Stream:
     (default: up to 2, the cores of the machine, 1 inside a joblib worker).
     """
 
-    def __init__(self, model, jobs: int | None = None, keep_energies: bool = False):
+    def __init__(self, model, jobs: int | None = None, keep_energies: bool = False,
+                 fast: bool = True):
         self.model = model
         self.jobs = _jobs(jobs)
         self.keep = keep_energies
+        self.fast = fast
         self._engine = None
         self._pool = None
 
@@ -460,7 +540,7 @@ class Stream:
             raise ValueError(f"a frame is a 2-D gray image, got shape {frame.shape}")
         e = self._engine
         if e is None or e.cfg is not self.model.cfg or (e.h, e.w) != frame.shape:
-            e = self._engine = _Engine(self.model, frame.shape, self.keep)
+            e = self._engine = _Engine(self.model, frame.shape, self.keep, self.fast)
         if self.jobs > 1 and self._pool is None:
             self._pool = ThreadPoolExecutor(self.jobs, thread_name_prefix="tauflow-stream")
         # The products are many and small: BLAS's own threads cost more than they give

@@ -1,6 +1,7 @@
 """The ``tauflow`` command on users' data: outputs, and one-line errors on bad input."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -155,9 +156,14 @@ def test_frame_files_read_by_content_and_signed_numbers(tmp_path):
 
 
 def test_bench_prints_the_rate(tmp_path):
-    r = run("bench", "--frames", "1", "--no-reference")
+    r = run("bench", "--frames", "1", "--no-previous")
     assert r.returncode == 0, r.stderr
     assert "float model:" in r.stdout and "frames/s at 320x240" in r.stdout
+    assert "previous" not in r.stdout
+    r = run("bench", "--frames", "1", "--model", "fixed")
+    assert r.returncode == 0, r.stderr
+    assert re.search(r"fixed model: [0-9.]+ frames/s at 320x240 .*previous NumPy stream "
+                     r"[0-9.]+ frames/s .*; [0-9.]+x$", r.stdout.strip()), r.stdout
 
 
 # imageio-ffmpeg leaves its ffmpeg subprocess's pipe objects to the garbage collector,

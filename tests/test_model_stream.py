@@ -229,3 +229,58 @@ def test_stream_rejects_bad_frames():
     s = FloatModel(cfg, random_forest(cfg)).stream()
     with pytest.raises(ValueError):
         s.push(np.zeros((3, 4, 5), np.uint8))
+
+
+# --- the compiled kernels against the NumPy stream they replaced -----------------------
+def _identical(a, b):
+    assert a.frame == b.frame
+    for k in FIELDS:
+        assert np.array_equal(getattr(a, k), getattr(b, k), equal_nan=getattr(a, k).dtype != bool), k
+    assert (a.codes is None) == (b.codes is None)
+    for k in a.codes or ():
+        assert np.array_equal(a.codes[k], b.codes[k]), k
+
+
+@pytest.mark.parametrize("changes", [{}, {"cross_channel": True},
+                                     {"feature": "raw", "opponent": False},
+                                     {"feature": "raw"}])
+def test_compiled_kernels_are_bit_identical_to_the_numpy_stream(changes):
+    """Float and fixed: every output (and the kept energies) the same bits."""
+    cfg = small_config(**changes)
+    forest = random_forest(cfg)
+    frames = _looming(cfg, cfg.nt + 2, h=37, w=53)
+    for model, _ in _models(cfg, forest):
+        for jobs in (1, 2):
+            new = model.stream(jobs, keep_energies=True, fast=True)
+            old = model.stream(jobs, keep_energies=True, fast=False)
+            n = 0
+            for f in frames:
+                a, b = new.push(f), old.push(f)
+                assert (a is None) == (b is None)
+                if a is not None:
+                    _identical(a, b)
+                    for g, w in zip(new.energies(), old.energies()):
+                        assert np.array_equal(g, w)
+                    n += 1
+            assert n == 3
+
+
+def test_compiled_kernels_on_the_shipped_forest_and_voting():
+    forest = load_default(DEFAULT)
+    img = data.eval_image("Army")[70:166, 60:180]
+    frames = sequences.translation(img, 1.3, -0.7, DEFAULT.nt + 1).frames
+    models = [m for m, _ in _models(DEFAULT, forest)] + [FloatModel(DEFAULT, None, "voting")]
+    for model in models:
+        new = list(model.run(frames))
+        old = list(model.run(frames, fast=False))
+        assert len(new) == len(old) == 2
+        for a, b in zip(new, old):
+            _identical(a, b)
+
+
+def test_compiled_fixed_kernels_refuse_a_product_that_is_not_an_integer():
+    from tauflow.model.kernels import round_sat_checked
+    v = np.array([[[4.0, -6.0, 2.0**50]]])
+    assert round_sat_checked(v, 1.0, 0.5, -4.0, 2.0**49)
+    assert v.tolist() == [[[2.0, -3.0, 2.0**49]]]                    # half up, saturated
+    assert not round_sat_checked(np.array([[[1.0, 2.5]]]), 1.0, 0.5, -4.0, 4.0)

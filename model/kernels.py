@@ -1,0 +1,180 @@
+"""Compiled (Numba) per-pixel kernels of the streaming models: energies and forest inputs.
+
+One pass per pixel replaces the NumPy form's dozen whole-block passes (each combination
+of the four real Gabor products, its rounding, its square, the sum, the ``log2``, the
+clip), so a block's products are read once and its features written once, pixel-major
+(the layout the forest walk reads).  Each kernel computes exactly what the NumPy form
+in :mod:`~tauflow.model.stream` computes, operation for operation, in the same order:
+
+* float model: ``(rr - ii)^2 + (ri + ir)^2`` (``+fT``) and ``(rr + ii)^2 + (ir - ri)^2``
+  (``-fT``), the total summed feature by feature in feature order (NumPy's reduction
+  over the first axis), ``log2`` by the same C library function, each feature rounded
+  once to float32: bit-identical results;
+* fixed-point model: every product checked an exact integer, rounded half up and
+  saturated by the same float64 operations (exact on integers below ``2**53``), the
+  ``log2`` of :func:`~tauflow.model.fixedpoint.log2_fixed` (leading one by ``frexp``,
+  the mantissa bits truncated, one table), saturated to the feature word.
+
+Formats, shifts and the table come in as arguments (from ``cfg.fx``); nothing here
+knows a width.  ``tests/test_model_stream.py`` holds the kernels to the NumPy form.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["energy_features_float", "energy_features_fixed", "round_sat_checked"]
+
+_OPTS = dict(nogil=True, cache=True, boundscheck=False, fastmath=False, error_model="numpy")
+
+
+@njit(**_OPTS)
+def _round_sat(v, half, scale, lo, hi):
+    """:func:`~tauflow.model.stream._round_sat` of one integer-valued float64
+    (``half = 2**(s-1)``, ``scale = 2**-s``; ``half = 0`` for ``s <= 0``)."""
+    if half != 0.0:
+        v = np.floor((v + half) * scale)
+    else:
+        v = v * scale
+    return min(max(v, lo), hi)
+
+
+@njit(**_OPTS)
+def energy_features_float(p, nr, n2, c, raw, opponent, raw_scale, x, total, en, keep):
+    """Float energies and forest inputs of ``nr x n2`` pixels.
+
+    ``p`` ``(2 nfs, >= nr, 2c+1, >= n2)``: the Gabor products (``gr`` of each fS, then
+    ``gi``; signal: real parts ``0..c``, imaginary ``c+1..2c``); ``x`` ``(nr * n2,
+    >= n_own)`` float32 forest inputs out; ``total`` ``(nr * n2,)`` channel totals out;
+    ``en`` ``(2c+1, nfs, nr, n2)`` energies out when ``keep``."""
+    n = p.shape[0] // 2
+    nf = (2 * c + 1) * n
+    tiny = 2.2250738585072014e-308
+    e = np.empty(nf)
+    lg = np.empty(nf)
+    for i in range(nr):
+        for j in range(n2):
+            q = i * n2 + j
+            for s in range(n):
+                a = p[s, i, 0, j]
+                b = p[n + s, i, 0, j]
+                e[c * n + s] = a * a + b * b
+                for k in range(c):
+                    rr = p[s, i, 1 + k, j]
+                    ri = p[n + s, i, 1 + k, j]
+                    ir = p[s, i, c + 1 + k, j]
+                    ii = p[n + s, i, c + 1 + k, j]
+                    u = rr - ii
+                    v = ri + ir
+                    e[(c + 1 + k) * n + s] = u * u + v * v
+                    u = rr + ii
+                    v = ir - ri
+                    e[(c - 1 - k) * n + s] = u * u + v * v
+            t = 0.0
+            for f in range(nf):
+                t += e[f]
+            total[q] = t
+            if keep:
+                for f in range(nf):
+                    en[f // n, f % n, i, j] = e[f]
+            if raw:
+                for f in range(nf):
+                    x[q, f] = e[f] * raw_scale
+            if opponent or not raw:
+                for f in range(nf):
+                    lg[f] = math.log2(max(e[f], tiny))
+            if not raw:
+                lt = math.log2(max(t, tiny))
+                for f in range(nf):
+                    x[q, f] = lg[f] - lt
+            if opponent:
+                for k in range(c):
+                    for s in range(n):
+                        x[q, nf + k * n + s] = lg[(c + 1 + k) * n + s] - lg[(c - 1 - k) * n + s]
+
+
+@njit(**_OPTS)
+def _log2_code(v, mantissa, table):
+    """:func:`~tauflow.model.fixedpoint.log2_fixed` of one integer-valued float64."""
+    v = max(v, 1.0)
+    m, e = math.frexp(v)                    # v = m * 2**e, m in [0.5, 1): leading one e - 1
+    bits = math.floor((2.0 * m - 1.0) * (1 << mantissa))    # the next bits, truncated
+    return table[((e - 1) << mantissa) + int(bits)]
+
+
+@njit(**_OPTS)
+def energy_features_fixed(p, nr, n2, c, raw, opponent, half, scale, s_lo, s_hi,
+                          raw_scale, f_lo, f_hi, mantissa, table, x, total, en, keep):
+    """Fixed-point energies and forest input codes of ``nr x n2`` pixels (layouts as
+    :func:`energy_features_float`): each product checked integral, each of the four
+    combinations rounded (``half``, ``scale``: the spatial shift) and saturated to
+    ``s_lo..s_hi``, squared; features ``log2`` codes (``mantissa``, ``table``: the
+    float-bit table of :mod:`~tauflow.model.stream`) or raw (``floor(E * raw_scale)``),
+    saturated to ``f_lo..f_hi``.  Returns False if a product is not an integer."""
+    n = p.shape[0] // 2
+    nf = (2 * c + 1) * n
+    e = np.empty(nf)
+    lg = np.empty(nf, np.int64)
+    for i in range(nr):
+        for j in range(n2):
+            q = i * n2 + j
+            for s in range(n):
+                for g in range(2):
+                    for k in range(2 * c + 1):
+                        w = p[g * n + s, i, k, j]
+                        if np.floor(w) != w:
+                            return False
+                a = _round_sat(p[s, i, 0, j], half, scale, s_lo, s_hi)
+                b = _round_sat(p[n + s, i, 0, j], half, scale, s_lo, s_hi)
+                e[c * n + s] = a * a + b * b
+                for k in range(c):
+                    rr = p[s, i, 1 + k, j]
+                    ri = p[n + s, i, 1 + k, j]
+                    ir = p[s, i, c + 1 + k, j]
+                    ii = p[n + s, i, c + 1 + k, j]
+                    u = _round_sat(rr - ii, half, scale, s_lo, s_hi)
+                    v = _round_sat(ri + ir, half, scale, s_lo, s_hi)
+                    e[(c + 1 + k) * n + s] = u * u + v * v
+                    u = _round_sat(rr + ii, half, scale, s_lo, s_hi)
+                    v = _round_sat(ir - ri, half, scale, s_lo, s_hi)
+                    e[(c - 1 - k) * n + s] = u * u + v * v
+            t = 0.0
+            for f in range(nf):
+                t += e[f]
+            total[q] = t
+            if keep:
+                for f in range(nf):
+                    en[f // n, f % n, i, j] = e[f]
+            if opponent or not raw:
+                for f in range(nf):
+                    lg[f] = _log2_code(e[f], mantissa, table)
+            if raw:
+                for f in range(nf):
+                    x[q, f] = min(max(np.floor(e[f] * raw_scale), f_lo), f_hi)
+            else:
+                lt = _log2_code(t, mantissa, table)
+                for f in range(nf):
+                    x[q, f] = min(max(lg[f] - lt, f_lo), f_hi)
+            if opponent:
+                for k in range(c):
+                    for s in range(n):
+                        x[q, nf + k * n + s] = min(max(
+                            lg[(c + 1 + k) * n + s] - lg[(c - 1 - k) * n + s], f_lo), f_hi)
+    return True
+
+
+@njit(**_OPTS)
+def round_sat_checked(v, half, scale, lo, hi):
+    """In place on a 3-D integer-valued float64 array: each element checked an exact
+    integer, then :func:`_round_sat`.  Returns False at the first that is not."""
+    for a in range(v.shape[0]):
+        for b in range(v.shape[1]):
+            for k in range(v.shape[2]):
+                w = v[a, b, k]
+                if np.floor(w) != w:
+                    return False
+                v[a, b, k] = _round_sat(w, half, scale, lo, hi)
+    return True
