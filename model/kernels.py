@@ -26,7 +26,7 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["energy_features_float", "energy_features_fixed", "round_sat_checked"]
+__all__ = ["energy_features_float", "energy_features_fixed", "round_sat_checked", "log2_array"]
 
 _OPTS = dict(nogil=True, cache=True, boundscheck=False, fastmath=False, error_model="numpy")
 
@@ -42,58 +42,109 @@ def _round_sat(v, half, scale, lo, hi):
     return min(max(v, lo), hi)
 
 
+# fdlibm's e_log.c: log(1 + f) = f - hfsq + s * (hfsq + R(s^2)), s = f / (2 + f)
+_LG = (6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e-01,
+       2.222219843214978396e-01, 1.818357216161805012e-01, 1.531383769920937332e-01,
+       1.479819860511658591e-01)
+_INV_LN2 = 1.4426950408889634
+_MANT = (1 << 52) - 1
+_SQRT2_MANT = 0x6A09E667F3BCD                     # the fraction bits of sqrt(2)
+
+
+@njit(**_OPTS)
+def log2_array(x, out, exps, mants):
+    """``out = log2(x)`` of positive normal float64s (contiguous 1-D), within a few
+    units in the last place of the C library's ``log2`` (fdlibm's ``log`` of the
+    fraction, reduced to ``[sqrt(1/2), sqrt(2))``, times ``1/ln 2``, plus the exponent),
+    in loops the compiler vectorises.  ``exps``, ``mants``: int64 scratch of
+    ``x``'s size."""
+    lg1, lg2, lg3, lg4, lg5, lg6, lg7 = _LG
+    xi = x.view(np.int64)
+    for j in range(x.size):
+        b = xi[j]
+        big = np.int64((b & _MANT) > _SQRT2_MANT)
+        exps[j] = (b >> 52) - 1023 + big
+        mants[j] = ((b & _MANT) | (np.int64(1023) << 52)) - (big << 52)
+    m = mants.view(np.float64)
+    for j in range(x.size):
+        f = m[j] - 1.0
+        s = f / (2.0 + f)
+        z = s * s
+        w = z * z
+        r = z * (lg1 + w * (lg3 + w * (lg5 + w * lg7))) + w * (lg2 + w * (lg4 + w * lg6))
+        hfsq = 0.5 * f * f
+        out[j] = (f - (hfsq - s * (hfsq + r))) * _INV_LN2 + exps[j]
+
+
 @njit(**_OPTS)
 def energy_features_float(p, nr, n2, c, raw, opponent, raw_scale, x, total, en, keep):
-    """Float energies and forest inputs of ``nr x n2`` pixels.
+    """Float energies and forest inputs of ``nr x n2`` pixels, a line at a time.
 
-    ``p`` ``(2 nfs, >= nr, 2c+1, >= n2)``: the Gabor products (``gr`` of each fS, then
-    ``gi``; signal: real parts ``0..c``, imaginary ``c+1..2c``); ``x`` ``(nr * n2,
+    ``p`` ``(nr, 2c+1, 2 nfs, n2)`` (C order): the Gabor products (signal: real parts
+    ``0..c``, imaginary ``c+1..2c``; filter: ``gr`` of each fS, then ``gi``); ``x`` ``(nr * n2,
     >= n_own)`` float32 forest inputs out; ``total`` ``(nr * n2,)`` channel totals out;
-    ``en`` ``(2c+1, nfs, nr, n2)`` energies out when ``keep``."""
-    n = p.shape[0] // 2
+    ``en`` ``(2c+1, nfs, nr, n2)`` energies out when ``keep``.  ``log2`` by
+    :func:`log2_array` (the NumPy form's ``np.log2`` to a few ulp)."""
+    n = p.shape[2] // 2
     nf = (2 * c + 1) * n
     tiny = 2.2250738585072014e-308
-    e = np.empty(nf)
-    lg = np.empty(nf)
+    e = np.empty((nf, n2))
+    lg = np.empty((nf, n2))
+    lt = np.empty(n2)
+    t = np.empty(n2)
+    ex = np.empty(nf * n2, np.int64)
+    mt = np.empty(nf * n2, np.int64)
+    e1 = e.reshape(nf * n2)
+    lg1 = lg.reshape(nf * n2)
     for i in range(nr):
-        for j in range(n2):
-            q = i * n2 + j
-            for s in range(n):
-                a = p[s, i, 0, j]
-                b = p[n + s, i, 0, j]
-                e[c * n + s] = a * a + b * b
-                for k in range(c):
-                    rr = p[s, i, 1 + k, j]
-                    ri = p[n + s, i, 1 + k, j]
-                    ir = p[s, i, c + 1 + k, j]
-                    ii = p[n + s, i, c + 1 + k, j]
+        for s in range(n):
+            for j in range(n2):
+                a = p[i, 0, s, j]
+                b = p[i, 0, n + s, j]
+                e[c * n + s, j] = a * a + b * b
+            for k in range(c):
+                for j in range(n2):
+                    rr = p[i, 1 + k, s, j]
+                    ri = p[i, 1 + k, n + s, j]
+                    ir = p[i, c + 1 + k, s, j]
+                    ii = p[i, c + 1 + k, n + s, j]
                     u = rr - ii
                     v = ri + ir
-                    e[(c + 1 + k) * n + s] = u * u + v * v
+                    e[(c + 1 + k) * n + s, j] = u * u + v * v
                     u = rr + ii
                     v = ir - ri
-                    e[(c - 1 - k) * n + s] = u * u + v * v
-            t = 0.0
+                    e[(c - 1 - k) * n + s, j] = u * u + v * v
+        for j in range(n2):
+            t[j] = e[0, j]
+        for f in range(1, nf):
+            for j in range(n2):
+                t[j] += e[f, j]
+        q0 = i * n2
+        total[q0:q0 + n2] = t
+        if keep:
             for f in range(nf):
-                t += e[f]
-            total[q] = t
-            if keep:
+                en[f // n, f % n, i, :] = e[f]
+        if raw:
+            for j in range(n2):
                 for f in range(nf):
-                    en[f // n, f % n, i, j] = e[f]
-            if raw:
+                    x[q0 + j, f] = e[f, j] * raw_scale
+        if opponent or not raw:
+            for j in range(nf * n2):
+                lg1[j] = max(e1[j], tiny)
+            log2_array(lg1, lg1, ex, mt)
+        if not raw:
+            for j in range(n2):
+                lt[j] = max(t[j], tiny)
+            log2_array(lt, lt, ex, mt)
+            for j in range(n2):
                 for f in range(nf):
-                    x[q, f] = e[f] * raw_scale
-            if opponent or not raw:
-                for f in range(nf):
-                    lg[f] = math.log2(max(e[f], tiny))
-            if not raw:
-                lt = math.log2(max(t, tiny))
-                for f in range(nf):
-                    x[q, f] = lg[f] - lt
-            if opponent:
+                    x[q0 + j, f] = lg[f, j] - lt[j]
+        if opponent:
+            for j in range(n2):
                 for k in range(c):
                     for s in range(n):
-                        x[q, nf + k * n + s] = lg[(c + 1 + k) * n + s] - lg[(c - 1 - k) * n + s]
+                        x[q0 + j, nf + k * n + s] = (lg[(c + 1 + k) * n + s, j]
+                                                     - lg[(c - 1 - k) * n + s, j])
 
 
 @njit(**_OPTS)

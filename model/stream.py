@@ -18,9 +18,15 @@ stream needs and does each input frame's work once:
   large-array loops and scikit-learn's tree walk release the GIL), the forest by
   scikit-learn's compiled tree code (:class:`~tauflow.model.forest.CompiledTrees`);
 * (``fast``, the default) each block's energies, features and the fixed model's
-  roundings in one compiled pass per pixel (:mod:`~tauflow.model.kernels`), bit-identical
-  to the NumPy form (``fast=False``, kept as the reference of ``tauflow bench`` and of
-  ``tests/test_model_stream.py``).
+  roundings in one compiled pass per pixel (:mod:`~tauflow.model.kernels`); for the
+  float model also the spatial filters *before* the temporal one (they are linear, act
+  on other axes and commute exactly, zero padding included): each input frame's Gauss
+  and Gabor bank once, into a ring of its ``2 nfs`` Gabor products, and per output frame
+  only the temporal Gabor of that ring, one product per line.  The fixed model keeps
+  the hardware's order (its roundings do not commute) and stays bit-identical to the
+  NumPy form; the float model differs from it at rounding level (summation order,
+  ``log2`` to two ulp).  ``fast=False`` is the previous NumPy stream, kept as the
+  baseline of ``tauflow bench`` and a reference of ``tests/test_model_stream.py``.
 
 The fixed-point stream computes exactly what :mod:`~tauflow.model.fixed`'s stage
 functions compute: every product is of integers held in float64, every accumulator
@@ -191,10 +197,20 @@ class _Channel:
         self.eng, self.n1, self.n2 = eng, n1, n2
         self.r = r = L // 2
         self.nb1, self.nb2 = _blocks(n1, b), _blocks(n2, b)
-        #: temporal signals, padded along the Gauss axis
-        self.t = np.zeros((n1, S, self.nb2 * b + L - 1))
-        #: Gauss outputs, padded along the Gabor axis
-        self.mid = np.zeros((self.nb1 * b + L - 1, S, self.nb2 * b))
+        if eng.commute:
+            nf2 = 2 * eng.nfs
+            #: the DoG frame, padded along the Gauss axis; its Gauss outputs, padded along
+            #: the Gabor axis; the Gabor products of a frame
+            self.fpad = np.zeros((n1, self.nb2 * b + L - 1))
+            self.gpad = np.zeros((self.nb1 * b + L - 1, self.nb2 * b))
+            self.q = np.empty((self.nb1, nf2 * b, self.nb2 * b))
+            #: ring of the last ``nt`` frames' Gabor products: (line, slot, filter, pixel)
+            self.ring = np.zeros((n1, eng.nt, nf2, n2))
+        else:
+            #: temporal signals, padded along the Gauss axis
+            self.t = np.zeros((n1, S, self.nb2 * b + L - 1))
+            #: Gauss outputs, padded along the Gabor axis
+            self.mid = np.zeros((self.nb1 * b + L - 1, S, self.nb2 * b))
         if eng.fast:
             #: forest inputs, pixel-major (the compiled kernels' layout)
             self.featp = np.empty((n1, n2, eng.own), np.float32)
@@ -204,6 +220,29 @@ class _Channel:
         self.ok = np.empty((n1, n2), bool)
         #: the energies of the last window, when the stream keeps them
         self.energy = np.empty((2 * eng.c + 1, eng.nfs, n1, n2)) if eng.keep else None
+
+    def spatial_frame(self, d: np.ndarray, slot: int) -> None:
+        """Commuted float form: the Gauss and Gabor bank of one DoG frame ``d``
+        (``(n1, n2)``, as this channel sees it) into ring slot ``slot``."""
+        b, e, r = BLOCK, self.eng, self.r
+        n1, n2 = self.n1, self.n2
+        self.fpad[:, r:r + n2] = d
+        out = self.gpad[r:r + n1].reshape(n1, self.nb2, b)
+        filter_last(self.fpad, e.mg, out)
+        k = b + 2 * r
+        for j in range(self.nb1):
+            np.matmul(e.mgbl, self.gpad[j * b: j * b + k], out=self.q[j])
+        q = self.q.reshape(self.nb1, 2 * e.nfs, b, -1).transpose(0, 2, 1, 3)
+        self.ring[:, slot] = q.reshape(self.nb1 * b, 2 * e.nfs, -1)[:n1, :, :n2]
+
+    def commuted_block(self, j: int) -> None:
+        """Commuted float form: lines ``j * BLOCK ..``: the temporal Gabor of the ring's
+        Gabor products, then :meth:`gabor_block`'s energies, features and speed."""
+        b, e = BLOCK, self.eng
+        r0, r1 = j * b, min(self.n1, j * b + b)
+        nr, nf2 = r1 - r0, 2 * e.nfs
+        p = np.matmul(e.perm, self.ring[r0:r1].reshape(nr, e.nt, -1))   # (nr, S, nf2 * n2)
+        self._gabor_kernel(p.reshape(nr, e.S, nf2, self.n2), r0, r1)
 
     def interior(self) -> np.ndarray:
         return self.t[:, :, self.r:self.r + self.n2]
@@ -267,6 +306,8 @@ class _Engine:
         cfg: Config = model.cfg
         self.model, self.cfg, self.keep, self.fast = model, cfg, keep, fast
         self.fixed = bool(model.is_fixed)
+        #: float model, fast: the spatial filters before the temporal one (they commute)
+        self.commute = fast and not self.fixed
         self.h, self.w = h, w = shape
         b = BLOCK
         c = cfg.ft_count
@@ -297,8 +338,9 @@ class _Engine:
         self.dv = np.empty((self.nbh_d, 2 * b, w))
         self.dh = np.empty((2, h, self.nbw_d, b))
         # --- rings of DoG frames, as the frame and transposed --------------------------------
-        self.ring = np.zeros((h, self.nt, w))
-        self.ring_t = np.zeros((w, self.nt, h))
+        if not self.commute:
+            self.ring = np.zeros((h, self.nt, w))
+            self.ring_t = np.zeros((w, self.nt, h))
         self.count = 0
         # --- spatial ---------------------------------------------------------------------
         self.mg = band_matrix(gauss, b)                            # (K, b, 1)
@@ -374,12 +416,20 @@ class _Engine:
             _round_sat(d, self.sh["dog"], self.cfg.fx.dog)
         return d
 
-    def push(self, frame) -> None:
-        """The frame's DoG into the rings."""
+    def push(self, frame, pool=None) -> None:
+        """The frame's DoG into the rings (commuted form: its spatial filters' outputs)."""
         d = self.dog(frame)
         q = self.count % self.nt
-        self.ring[:, q] = d
-        self.ring_t[:, q] = d.T
+        if self.commute:
+            tasks = ((self.vert, d), (self.horiz, d.T))
+            if pool is None:
+                for ch, x in tasks:
+                    ch.spatial_frame(x, q)
+            else:
+                list(pool.map(lambda t: t[0].spatial_frame(t[1], q), tasks))
+        else:
+            self.ring[:, q] = d
+            self.ring_t[:, q] = d.T
         self.count += 1
 
     def temporal(self) -> None:
@@ -485,13 +535,18 @@ class _Engine:
 
     def flow(self, pool):
         """``(vx, vy, valid_x, valid_y)`` of the rings' window (codes for the fixed model)."""
-        self.temporal()
         v, hz = self.vert, self.horiz
         run = (lambda f, it: [f(a) for a in it]) if pool is None else (
             lambda f, it: list(pool.map(f, it)))
         tasks = [(ch, j) for ch in (v, hz) for j in range(ch.nb1)]
-        run(lambda t: t[0].gauss_block(t[1]), tasks)
-        run(lambda t: t[0].gabor_block(t[1]), tasks)
+        if self.commute:
+            nt = self.nt
+            self.perm = np.ascontiguousarray(self.wwin[:, (np.arange(nt) - self.count) % nt])
+            run(lambda t: t[0].commuted_block(t[1]), tasks)
+        else:
+            self.temporal()
+            run(lambda t: t[0].gauss_block(t[1]), tasks)
+            run(lambda t: t[0].gabor_block(t[1]), tasks)
         if self.cfg.cross_channel:
             run(lambda t: self.crossed_block(t[0], hz if t[0] is v else v, t[1]), tasks)
         if self.inside is None:
@@ -545,11 +600,12 @@ class Stream:
             self._pool = ThreadPoolExecutor(self.jobs, thread_name_prefix="tauflow-stream")
         # The products are many and small: BLAS's own threads cost more than they give
         # (measured), so BLAS runs on one thread and the row blocks on ``jobs``.
+        pool = self._pool if self.jobs > 1 else None
         with _Blas1():
-            e.push(frame)
+            e.push(frame, pool)
             if e.count < e.nt or not compute:
                 return None
-            res = e.flow(self._pool if self.jobs > 1 else None)
+            res = e.flow(pool)
         index = e.count - 1
         m = self.model
         if e.fixed:

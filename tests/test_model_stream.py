@@ -231,7 +231,7 @@ def test_stream_rejects_bad_frames():
         s.push(np.zeros((3, 4, 5), np.uint8))
 
 
-# --- the compiled kernels against the NumPy stream they replaced -----------------------
+# --- the fast stream against the NumPy stream it replaced -------------------------------
 def _identical(a, b):
     assert a.frame == b.frame
     for k in FIELDS:
@@ -244,12 +244,14 @@ def _identical(a, b):
 @pytest.mark.parametrize("changes", [{}, {"cross_channel": True},
                                      {"feature": "raw", "opponent": False},
                                      {"feature": "raw"}])
-def test_compiled_kernels_are_bit_identical_to_the_numpy_stream(changes):
-    """Float and fixed: every output (and the kept energies) the same bits."""
+def test_fast_stream_equals_the_numpy_stream(changes):
+    """Fixed: every output and kept energy the same bits.  Float (spatial filters before
+    the temporal one, log2 to a few ulp): within 1e-9, the energies within 1e-9 of the
+    largest."""
     cfg = small_config(**changes)
     forest = random_forest(cfg)
     frames = _looming(cfg, cfg.nt + 2, h=37, w=53)
-    for model, _ in _models(cfg, forest):
+    for model, is_fixed in _models(cfg, forest):
         for jobs in (1, 2):
             new = model.stream(jobs, keep_energies=True, fast=True)
             old = model.stream(jobs, keep_energies=True, fast=False)
@@ -257,25 +259,50 @@ def test_compiled_kernels_are_bit_identical_to_the_numpy_stream(changes):
             for f in frames:
                 a, b = new.push(f), old.push(f)
                 assert (a is None) == (b is None)
-                if a is not None:
+                if a is None:
+                    continue
+                if is_fixed:
                     _identical(a, b)
-                    for g, w in zip(new.energies(), old.energies()):
+                else:
+                    _same(a, b, False)
+                for g, w in zip(new.energies(), old.energies()):
+                    if is_fixed:
                         assert np.array_equal(g, w)
-                    n += 1
+                    else:
+                        np.testing.assert_allclose(g, w, rtol=1e-9, atol=1e-9 * w.max())
+                n += 1
             assert n == 3
 
 
-def test_compiled_kernels_on_the_shipped_forest_and_voting():
+def test_fast_stream_on_the_shipped_forest_and_voting():
+    """Real-image sequence, default configuration: fixed bit-identical; float and
+    voting outputs identical too (differences at float rounding level do not reach them
+    here), else within 1e-9."""
     forest = load_default(DEFAULT)
     img = data.eval_image("Army")[70:166, 60:180]
     frames = sequences.translation(img, 1.3, -0.7, DEFAULT.nt + 1).frames
-    models = [m for m, _ in _models(DEFAULT, forest)] + [FloatModel(DEFAULT, None, "voting")]
-    for model in models:
+    models = _models(DEFAULT, forest) + [(FloatModel(DEFAULT, None, "voting"), False)]
+    for model, is_fixed in models:
         new = list(model.run(frames))
         old = list(model.run(frames, fast=False))
         assert len(new) == len(old) == 2
         for a, b in zip(new, old):
-            _identical(a, b)
+            _same(a, b, is_fixed)
+            assert np.array_equal(a.vx, b.vx) and np.array_equal(a.vy, b.vy)
+
+
+def test_fast_log2_within_two_ulp_of_numpy():
+    from tauflow.model.kernels import log2_array
+    rng = np.random.default_rng(4)
+    x = np.concatenate([10.0 ** rng.uniform(-307, 307, 20000), 1 + rng.random(2000) * 1e-6,
+                        [1.0, 2.0, 0.5, np.sqrt(2), np.sqrt(0.5), np.finfo(float).tiny,
+                         np.finfo(float).max]])
+    got = np.empty_like(x)
+    log2_array(x, got, np.empty(x.size, np.int64), np.empty(x.size, np.int64))
+    want = np.log2(x)
+    assert np.array_equal(got[want == 0], want[want == 0])
+    nz = want != 0
+    assert (np.abs(got - want)[nz] <= 2 * np.spacing(np.abs(want[nz]))).all()
 
 
 def test_compiled_fixed_kernels_refuse_a_product_that_is_not_an_integer():
