@@ -22,6 +22,7 @@ import sys
 import time
 from pathlib import Path
 
+from . import timing
 from .netlist import TOP, canonical, part_top, stage_sources
 
 __all__ = ['DEVICES', 'SCRIPT', 'parse_stat', 'parse_ltp', 'resources', 'add_resources', 'utilisation', 'synthesize', 'synthesize_core', 'yosys_version']
@@ -46,11 +47,18 @@ LUT_CELLS = ("LUT1", "LUT2", "LUT3", "LUT4", "LUT5", "LUT6")
 #: Synthesis script (``{src}``, ``{top}``).  ``-noiopad``: the core sits behind AXI IP,
 #: its ports are not pins.  ``-widemux 5``: wide multiplexers (the forest's feature
 #: select) on MUXF7 / MUXF8 (Yosys's recommended threshold).  ``ltp`` over the LUT
-#: and MUXF cells only: the longest chain of logic levels between registers.
+#: and MUXF cells only: the longest chain of logic levels between registers.  Then the
+#: top module alone as JSON (``netlist.json``; nets without a port purged and ``src``
+#: attributes dropped, to keep it small), which :func:`~.timing.analyse` reads for the
+#: levels histogram and the DSP / block RAM registers.
 SCRIPT = """read_rtlil {src}
 synth_xilinx -family xc7 -top {top} -flatten -noiopad -widemux 5
 tee -o stat.txt stat
 tee -o ltp_lut.txt ltp -noff w:* t:LUT* t:INV t:MUXF*
+opt_clean -purge
+setattr -unset src
+select A:top
+write_json -selected netlist.json
 """
 
 
@@ -161,8 +169,10 @@ def synthesize(text: str, *, top: str, name: str, cache: Path,
     """Synthesise RTLIL ``text`` (top module ``top``) with :data:`SCRIPT` in
     ``cache/<name>-<hash>/`` (the hash of the text, the script and the Yosys version);
     a finished run of the same hash is read back instead.  Returns ``cells``,
-    ``resources``, ``lut_depth`` (longest LUT chain), ``seconds`` (of the Yosys run
-    that made it), ``hash``, ``dir``, ``cached``."""
+    ``resources``, ``lut_depth`` (longest LUT chain), ``timing`` (:func:`~.timing.
+    analyse` of the netlist: levels histogram, DSP48E1 and block RAM registers; the
+    netlist is deleted after), ``seconds`` (of the Yosys run that made it), ``hash``,
+    ``dir``, ``cached``."""
     key = hashlib.sha256((SCRIPT + top + yosys_version() + "\0" + canonical(text)).encode()
                          ).hexdigest()[:16]
     d = Path(cache) / f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', name)[:60]}-{key}"
@@ -187,13 +197,18 @@ def synthesize(text: str, *, top: str, name: str, cache: Path,
         tail = "\n".join((p.stdout + p.stderr).splitlines()[-20:])
         raise RuntimeError(f"Yosys failed on {name} ({d}/yosys.log):\n{tail}")
     cells = parse_stat((d / "stat.txt").read_text())
+    t1 = time.monotonic()
+    tim = timing.analyse_file(d / "netlist.json")
     res = {"name": name, "top": top, "hash": key,
            "dir": str(d),
            "cells": cells, "resources": resources(cells),
-           "lut_depth": parse_ltp((d / "ltp_lut.txt").read_text()),
-           "seconds": round(seconds, 1), "yosys": yosys_version()}
+           "lut_depth": parse_ltp((d / "ltp_lut.txt").read_text()), "timing": tim,
+           "seconds": round(seconds, 1), "timing_seconds": round(time.monotonic() - t1, 1),
+           "yosys": yosys_version()}
     done.write_text(json.dumps(res, indent=1) + "\n")
-    (d / "design.il").unlink()               # the cache keeps the results, not the input
+    # The cache keeps the results, not the input or the netlist (100 MB and more).
+    (d / "design.il").unlink()
+    (d / "netlist.json").unlink()
     res["cached"] = False
     return res
 
