@@ -159,7 +159,8 @@ def _log2_code(v, mantissa, table):
 @njit(**_OPTS)
 def energy_features_fixed(p, nr, n2, c, raw, opponent, half, scale, s_lo, s_hi,
                           raw_scale, f_lo, f_hi, mantissa, table, x, total, en, keep):
-    """Fixed-point energies and forest input codes of ``nr x n2`` pixels (layouts as
+    """Fixed-point energies and forest input codes of ``nr x n2`` pixels, a line at a
+    time (``p`` ``(2 nfs, >= nr, 2c+1, >= n2)``, other layouts as
     :func:`energy_features_float`): each product checked integral, each of the four
     combinations rounded (``half``, ``scale``: the spatial shift) and saturated to
     ``s_lo..s_hi``, squared; features ``log2`` codes (``mantissa``, ``table``: the
@@ -167,53 +168,65 @@ def energy_features_fixed(p, nr, n2, c, raw, opponent, half, scale, s_lo, s_hi,
     saturated to ``f_lo..f_hi``.  Returns False if a product is not an integer."""
     n = p.shape[0] // 2
     nf = (2 * c + 1) * n
-    e = np.empty(nf)
-    lg = np.empty(nf, np.int64)
+    e = np.empty((nf, n2))
+    lg = np.empty((nf, n2), np.int64)
+    t = np.empty(n2)
+    lt = np.empty(n2, np.int64)
     for i in range(nr):
-        for j in range(n2):
-            q = i * n2 + j
-            for s in range(n):
-                for g in range(2):
-                    for k in range(2 * c + 1):
-                        w = p[g * n + s, i, k, j]
-                        if np.floor(w) != w:
-                            return False
+        for g in range(2 * n):
+            for k in range(2 * c + 1):
+                for j in range(n2):
+                    w = p[g, i, k, j]
+                    if np.floor(w) != w:
+                        return False
+        for s in range(n):
+            for j in range(n2):
                 a = _round_sat(p[s, i, 0, j], half, scale, s_lo, s_hi)
                 b = _round_sat(p[n + s, i, 0, j], half, scale, s_lo, s_hi)
-                e[c * n + s] = a * a + b * b
-                for k in range(c):
+                e[c * n + s, j] = a * a + b * b
+            for k in range(c):
+                for j in range(n2):
                     rr = p[s, i, 1 + k, j]
                     ri = p[n + s, i, 1 + k, j]
                     ir = p[s, i, c + 1 + k, j]
                     ii = p[n + s, i, c + 1 + k, j]
                     u = _round_sat(rr - ii, half, scale, s_lo, s_hi)
                     v = _round_sat(ri + ir, half, scale, s_lo, s_hi)
-                    e[(c + 1 + k) * n + s] = u * u + v * v
+                    e[(c + 1 + k) * n + s, j] = u * u + v * v
                     u = _round_sat(rr + ii, half, scale, s_lo, s_hi)
                     v = _round_sat(ir - ri, half, scale, s_lo, s_hi)
-                    e[(c - 1 - k) * n + s] = u * u + v * v
-            t = 0.0
+                    e[(c - 1 - k) * n + s, j] = u * u + v * v
+        for j in range(n2):
+            t[j] = e[0, j]
+        for f in range(1, nf):
+            for j in range(n2):
+                t[j] += e[f, j]
+        q0 = i * n2
+        total[q0:q0 + n2] = t
+        if keep:
             for f in range(nf):
-                t += e[f]
-            total[q] = t
-            if keep:
+                en[f // n, f % n, i, :] = e[f]
+        if opponent or not raw:
+            for f in range(nf):
+                for j in range(n2):
+                    lg[f, j] = _log2_code(e[f, j], mantissa, table)
+        if raw:
+            for j in range(n2):
                 for f in range(nf):
-                    en[f // n, f % n, i, j] = e[f]
-            if opponent or not raw:
+                    x[q0 + j, f] = min(max(np.floor(e[f, j] * raw_scale), f_lo), f_hi)
+        else:
+            for j in range(n2):
+                lt[j] = _log2_code(t[j], mantissa, table)
+            for j in range(n2):
                 for f in range(nf):
-                    lg[f] = _log2_code(e[f], mantissa, table)
-            if raw:
-                for f in range(nf):
-                    x[q, f] = min(max(np.floor(e[f] * raw_scale), f_lo), f_hi)
-            else:
-                lt = _log2_code(t, mantissa, table)
-                for f in range(nf):
-                    x[q, f] = min(max(lg[f] - lt, f_lo), f_hi)
-            if opponent:
+                    x[q0 + j, f] = min(max(lg[f, j] - lt[j], f_lo), f_hi)
+        if opponent:
+            for j in range(n2):
                 for k in range(c):
                     for s in range(n):
-                        x[q, nf + k * n + s] = min(max(
-                            lg[(c + 1 + k) * n + s] - lg[(c - 1 - k) * n + s], f_lo), f_hi)
+                        x[q0 + j, nf + k * n + s] = min(max(
+                            lg[(c + 1 + k) * n + s, j] - lg[(c - 1 - k) * n + s, j],
+                            f_lo), f_hi)
     return True
 
 
