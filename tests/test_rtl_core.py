@@ -440,20 +440,31 @@ def switch_point(cfg, res, old: dict, new: dict, n: int) -> tuple[int, list[str]
 def test_core_threshold_changes_at_a_frame_boundary():
     """A threshold written while the video streams changes the results from one frame
     on, never within a frame: every frame equals either the old threshold's model or the
-    new one's, old before new, and the switch comes one or two frames after the write."""
+    new one's, old before new, and the switch comes at the frame after the write.
+
+    The write comes three quarters into input frame ``nt + 1``: the feature stage, which
+    trails the input by at least ``dog_size // 2 + ns // 2`` lines, is then inside that
+    frame, past its first pixel and before the rows whose flow the frame's valid results
+    use, and the new threshold (every pixel below it) changes those results.  A core that
+    switched at once would give frame ``nt + 1`` neither setting's results (or the new
+    one's, a frame early)."""
     cfg, forest = small_forest()
     h, w = 32, 40
     frames = frames_of("translation", cfg, cfg.nt + 5, h, w)
     cfg2 = cfg.replace(energy_threshold=cfg.energy_threshold * 300)
     code = fixed.energy_threshold_code(cfg2)
-    k_write = (cfg.nt + 1) * h + h // 2                  # mid-frame nt + 1
+    k_write = (cfg.nt + 1) * h + 3 * h // 4              # late in frame nt + 1
+    assert (k_write % h) - (cfg.dog_size // 2 + cfg.ns // 2) > 0
     during = [[k_write, "threshold", 0, code]]
     build = QUICK.replace(debug=True)
     res, old, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=6,
                                   during=during)
     new, _ = expected_results(cfg2, forest, frames, True)
-    k, _ = switch_point(cfg, res, old, new, len(frames))
-    assert k in (cfg.nt + 1, cfg.nt + 2), f"switch at frame {k}"
+    e_old, e_new = (pack(cfg, True, x).reshape(len(frames), -1) for x in (old, new))
+    assert not np.array_equal(e_old[cfg.nt + 1], e_new[cfg.nt + 1]), \
+        "the new threshold should change the results of the frame it is written in"
+    k, which = switch_point(cfg, res, old, new, len(frames))
+    assert k == cfg.nt + 2, f"switch at frame {k} ({which})"
 
 
 def test_core_register_traffic_while_streaming():
@@ -503,13 +514,20 @@ def test_core_long_backpressure():
 def test_core_forest_rewritten_while_streaming():
     """A new forest written through AXI4-Lite while the video streams (into the inactive
     bank), then committed: the results switch from the old forest's to the new one's at
-    a frame boundary, never within a frame, at the first frame after the commit."""
+    a frame boundary, never within a frame, at the first frame after the commit.
+
+    The load starts half-way through input frame ``nt + 1``, when that frame's first
+    pixel has entered the forest stage (it trails the input by more than
+    ``dog_size // 2 + ns // 2`` lines), and the commit lands inside that frame: the
+    switch is at frame ``nt + 2``.  The two forests differ on every frame, that one
+    included, so a core that flipped banks at the next pixel after the commit would give
+    frame ``nt + 1`` mixed results (or the new forest's, a frame early)."""
     cfg, forest = small_forest()
     forest_b = train.train_forest(cfg, seed=5, jobs=1, progress=False)
     qb = FixedModel(cfg, forest_b).qforest
     h, w = 32, 40
     frames = frames_of("looming", cfg, cfg.nt + 5, h, w)
-    k = (cfg.nt + 1) * h + 3                          # early in frame nt + 1
+    k = (cfg.nt + 1) * h + h // 2                     # half-way through frame nt + 1
     build = QUICK.replace(debug=True)
     res, old, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=13,
                                   during=[[k, "forest", 0, 0]], forest_words=qb.words(),
@@ -517,7 +535,7 @@ def test_core_forest_rewritten_while_streaming():
     new, _ = expected_results(cfg, forest_b, frames, True)
     first, which = switch_point(cfg, res, old, new, len(frames))
     assert "both" not in which, "the two forests should differ on every frame"
-    assert first in (cfg.nt + 1, cfg.nt + 2), f"switch at frame {first}"
+    assert first == cfg.nt + 2, f"switch at frame {first} ({which})"
     status = res["driver"]["status"]
     assert not any(status.values()), f"STATUS {status}"
     fs = res["driver"]["forest_status"]

@@ -97,6 +97,28 @@ def test_smooth_random(flow_bits, stall):
     record_beats(len(got))
 
 
+def test_smooth_amaranth_limits():
+    """Full swing: the extreme ``2 div`` codes over whole windows, the left half of the
+    frame at the largest, the right half at the smallest, every pixel valid; the model's
+    smoothed divergence reaches both ends of ``fx.div`` (``tauflow fixed bounds``: it
+    saturates), and the stage gives it bit for bit under random stalls.  12-bit flow:
+    with 10 bits the largest ``2 div`` stays inside ``fx.div``."""
+    cfg = flow_config(small_config(), 12)
+    h, w = cfg.smooth + 2, 2 * cfg.smooth + 4
+    lo, hi = div2_range(cfg)
+    div2 = np.where(np.arange(w) < w // 2, hi, lo)[None, None].repeat(h, 1).astype(np.int64)
+    ok = np.ones_like(div2, bool)
+    div_s, valid = fixed.smooth(div2[0], ok[0], cfg)[:2]
+    fmt = cfg.fx.div
+    assert ((div_s == fmt.max) & valid).sum() >= 2 and ((div_s == fmt.min) & valid).sum() >= 2
+    beats = frame_beats({"div2": div2, "ok": ok}, (h, w), 1)
+    want = frame_beats({"div_s": div_s[None], "valid": valid[None]}, (h, w), 1)
+    got, _ = run_stream(Smooth(cfg=cfg, width=w, height=h), beats, len(beats),
+                        stall_in="random", stall_out="random", seed=11)
+    assert got == want
+    record_beats(len(got))
+
+
 @pytest.mark.parametrize("stage", ["divergence", "smooth"])
 def test_amaranth_latency(stage):
     """Without stalls the output of (y, x) trails the input of (y + r, x + r) by the

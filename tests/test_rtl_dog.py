@@ -55,6 +55,38 @@ def test_dog_amaranth_small(stall, mults):
     record_beats(len(got))
 
 
+def extreme_frame(cfg, h: int, w: int) -> np.ndarray:
+    """A frame of the two DoG extremes: around ``(h // 2, w // 4)`` white where the 2-D
+    kernel ``g1 g1' - g2 g2'`` is positive and black elsewhere (the largest accumulator),
+    around ``(h // 2, 3 w // 4)`` the opposite (the smallest); random pixels between."""
+    tp = fixed.taps(cfg)
+    k = np.outer(tp.dog1, tp.dog1) - np.outer(tp.dog2, tp.dog2)
+    r = cfg.dog_size // 2
+    frame = np.random.default_rng(5).integers(0, 256, size=(h, w)).astype(np.uint8)
+    for cx, hi in ((w // 4, k > 0), (3 * w // 4, k < 0)):
+        frame[h // 2 - r:h // 2 + r + 1, cx - r:cx + r + 1] = np.where(hi, 255, 0)
+    return frame
+
+
+@pytest.mark.parametrize("mults", [1, 8])
+def test_dog_amaranth_limits(mults):
+    """Full-swing input that saturates the DoG word at both ends (``tauflow fixed
+    bounds``: the DoG output saturates), bit for bit with the model, under random
+    stalls; the model's output reaches ``fx.dog.min`` and ``fx.dog.max`` (many pixels
+    each), so a clamp to any other value differs."""
+    cfg = small_config()
+    h, w = 2 * (cfg.dog_size // 2) + 3, 4 * (cfg.dog_size // 2) + 8
+    frames = np.stack([extreme_frame(cfg, h, w), 255 - extreme_frame(cfg, h, w)])
+    want = fixed.dog(frames, cfg)
+    lo, hi = cfg.fx.dog.min, cfg.fx.dog.max
+    assert (want == lo).sum() >= 2 and (want == hi).sum() >= 2, (want.min(), want.max())
+    dut = DoG(cfg=cfg, width=w, height=h, mults=mults)
+    beats = frame_beats({"pixel": frames}, (h, w), 2)
+    got, _ = run_stream(dut, beats, len(beats), stall_in="random", stall_out="random", seed=9)
+    assert got == frame_beats({"dog": want}, (h, w), 2)
+    record_beats(len(got))
+
+
 def test_dog_amaranth_latency():
     """At one cycle per pixel the output of (y, x) trails the input of (y + r, x + r) by
     the documented minimum (more where padding steps intervene)."""

@@ -22,7 +22,7 @@ import math
 import numpy as np
 import pytest
 
-from tauflow.model import fixed
+from tauflow.model import fixed, fixedpoint
 from tauflow.model.config import DEFAULT, small_config
 from tauflow.rtl.layouts import energy_layout, shape_of, temporal_layout
 from tauflow.rtl.folded import (FoldedFilter, FoldedSpatialEnergy, combine_period,
@@ -346,3 +346,43 @@ def test_folded_cocotb_throughput():
 def test_folded_lint(config):
     runner.lint(FoldedSpatialEnergy(cfg=CONFIGS[config], width=12, height=8, cycles=44),
                 name=f"folded-{config}")
+
+
+def limit_temporal(cfg, h: int, w: int):
+    """Two frames of temporal codes that drive the spatial Gabor outputs to both ends of
+    ``fx.spatial``: frame ``s`` holds, in every row, the sign pattern of frequency ``s``'s
+    Gabor taps at the format's extremes (``re`` with ``gabor_re``, ``im`` against
+    ``gabor_im``) around the left quarter and its negation around the right quarter."""
+    tp, t = fixed.taps(cfg), cfg.fx.temporal
+    F, r = len(cfg.ft_pos), cfg.ns // 2
+    re = np.zeros((2, F, h, w), np.int64)
+    im = np.zeros((2, F, h, w), np.int64)
+    for k in range(2):
+        s = k % len(cfg.fs)
+        for half, x0 in ((1, r), (-1, w - 1 - r)):
+            for dx in range(-r, r + 1):
+                a = half * np.sign(tp.gabor_re[s, dx + r] + 0.5)
+                b = -half * np.sign(tp.gabor_im[s, dx + r] + 0.5)
+                re[k, :, :, x0 + dx] = t.max if a > 0 else t.min
+                im[k, 1:, :, x0 + dx] = t.max if b > 0 else t.min
+    return re, im
+
+
+@pytest.mark.parametrize("form", ["spatial", "folded"])
+def test_spatial_amaranth_limits(form):
+    """Full swing (``tauflow fixed bounds``: the Gabor sums saturate): the model's
+    rounded Gabor sums pass both ends of ``fx.spatial``, so its energies hold clamped
+    values from both limits; both forms give them bit for bit under random stalls."""
+    cfg = small_config()
+    h, w = cfg.ns + 2, 2 * cfg.ns + 2
+    re, im = limit_temporal(cfg, h, w)
+    trace = {}
+    for k in range(len(re)):
+        fixed.spatial_energy(re[k], im[k], cfg, trace=trace)
+    lo, hi = trace["spatial Gabor sum of two products"]
+    s, fmt = fixed.shifts(cfg)["spatial"], cfg.fx.spatial
+    assert fixedpoint.round_shift(lo, s) < fmt.min and fixedpoint.round_shift(hi, s) > fmt.max
+    dut = (SpatialEnergy(cfg=cfg, width=w, height=h, cycles=5) if form == "spatial" else
+           FoldedSpatialEnergy(cfg=cfg, width=w, height=h, cycles=0))
+    out, _ = run_amaranth(dut, re, im, stall="random", seed=7, drain=600)
+    check(out, re, im, cfg)
