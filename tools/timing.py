@@ -23,15 +23,17 @@ stores in ``result.json``:
     Every DSP48E1: how many use their A / B input registers (``AREG`` / ``BREG`` >= 1),
     ``ACASCREG``, the pre-adder's ``ADREG`` and ``DREG`` (of those using the D port),
     ``CREG`` (of those using C), the multiplier register ``MREG`` and the output
-    register ``PREG``; ``inputs_registered``: A and B both in the DSP's registers, or
-    straight from fabric flip-flops (zero levels); ``fully_pipelined``: a multiplier
+    register ``PREG``; ``inputs_registered``: A and B (and D when used) each in the
+    DSP's registers or straight from fabric flip-flops (zero levels; a part's input port
+    does not count: what drives it is in another part); ``fully_pipelined``: a multiplier
     with its inputs registered, ``MREG`` = 1 and ``PREG`` = 1 (the DSP48E1 data sheet's
     full speed); ``configs``: counts by register set (``A1 B1 M0 P1``...).
 ``bram``
     Every used read-data output of a RAMB18E1 / RAMB36E1 (``DOADO`` / ``DOPADOP`` with
     ``DOA_REG``, ``DOBDO`` / ``DOPBDOP`` with ``DOB_REG``): ``do_reg`` in the block's
-    output register, ``fabric_reg`` not, but every load a flip-flop (zero levels after
-    the block RAM's clock-to-out), ``unregistered`` into logic.
+    output register, ``fabric_reg`` not, but every load a sequential cell's input (a
+    flip-flop, DSP or block RAM: zero levels after the block RAM's clock-to-out),
+    ``unregistered`` into logic (or to the part's output ports).
 
 These count cells of Yosys's mapping, not Vivado's: Vivado re-synthesises and
 retimes, and no routing delay is counted.  :func:`ecp5_fmax` is a routed cross-check on
@@ -174,6 +176,7 @@ def analyse(items) -> dict:
     ends: list[array] = []        # inputs that end a path (sequential data / control)
     driver: dict[int, int] = {}   # bit -> cell index (combinational cells only)
     outs_of_port: list[int] = []
+    ff_out: set[int] = set()      # bits a flip-flop drives
     dsps, brams = [], []
     unknown: Counter = Counter()
     for kind, name, obj in items:
@@ -207,6 +210,8 @@ def analyse(items) -> dict:
         if comb or lutmem:
             for b in outs:
                 driver[b] = i
+        elif t.startswith("FD"):
+            ff_out.update(outs)
         if t == "DSP48E1":
             dsps.append((i, {k: param(v) for k, v in obj.get("parameters", {}).items()
                              if k in _DSP_REGS or k.startswith("USE_")},
@@ -283,8 +288,8 @@ def analyse(items) -> dict:
                     seq_read.add(b)
     watch_ports = set(outs_of_port) & watch
 
-    def fabric_zero(bits) -> bool:
-        return all(driver.get(b) is None or level[driver[b]] == 0 for b in bits)
+    def fabric_reg(bits) -> bool:
+        return all(b in ff_out for b in bits)
 
     dsp = Counter()
     configs: Counter = Counter()
@@ -304,9 +309,9 @@ def analyse(items) -> dict:
         if ins["C"]:
             dsp["use_c"] += 1
             dsp["creg"] += g["CREG"] >= 1
-        a_ok = g["AREG"] >= 1 or fabric_zero(ins["A"])
-        b_ok = g["BREG"] >= 1 or fabric_zero(ins["B"])
-        d_ok = not dport or g["DREG"] >= 1 or fabric_zero(ins["D"])
+        a_ok = g["AREG"] >= 1 or fabric_reg(ins["A"])
+        b_ok = g["BREG"] >= 1 or fabric_reg(ins["B"])
+        d_ok = not dport or g["DREG"] >= 1 or fabric_reg(ins["D"])
         reg_in = a_ok and b_ok and d_ok
         dsp["inputs_registered"] += reg_in
         dsp["fully_pipelined"] += mult and reg_in and g["MREG"] == 1 and g["PREG"] == 1
@@ -371,9 +376,15 @@ def merge(parts) -> dict:
 
 
 #: ECP5 flow (``{src}``, ``{top}``): Yosys ``synth_ecp5`` (DSPs as MULT18X18D, memories
-#: as DP16KD), then :data:`NEXTPNR_ARGS`.
+#: as DP16KD), then :data:`NEXTPNR_ARGS`.  Its LUT mapping step is the classic ABC
+#: (``abc -lut 4:7``, as ``synth_ecp5`` had before ABC9): Yosys 0.70's ABC9 reintegration
+#: asserts on the core's stages (``GetSize(conn.first) == GetSize(conn.second)``).
 ECP5_SCRIPT = """read_rtlil {src}
-synth_ecp5 -top {top}
+synth_ecp5 -top {top} -run :map_luts
+techmap -map +/lattice/latches_map.v
+abc -lut 4:7 -dress
+clean
+synth_ecp5 -run map_cells:
 tee -o stat.txt stat
 write_json ecp5.json
 """
