@@ -171,7 +171,8 @@ def synthesize(text: str, *, top: str, name: str, cache: Path,
     a finished run of the same hash is read back instead.  Returns ``cells``,
     ``resources``, ``lut_depth`` (longest LUT chain), ``timing`` (:func:`~.timing.
     analyse` of the netlist: levels histogram, DSP48E1 and block RAM registers; the
-    netlist is deleted after), ``seconds`` (of the Yosys run that made it), ``hash``,
+    netlist is deleted after; a cached run whose summary is of another
+    :data:`~.timing.VERSION` runs again), ``seconds`` (of the Yosys run that made it), ``hash``,
     ``dir``, ``cached``."""
     key = hashlib.sha256((SCRIPT + top + yosys_version() + "\0" + canonical(text)).encode()
                          ).hexdigest()[:16]
@@ -180,9 +181,11 @@ def synthesize(text: str, *, top: str, name: str, cache: Path,
     done = next((p for p in sorted(Path(cache).glob(f"*-{key}/result.json"))), d / "result.json")
     if done.exists():
         res = json.loads(done.read_text())
-        res["resources"] = resources(res["cells"])
-        res["cached"] = True
-        return res
+        if res.get("timing_version") == timing.VERSION:
+            res["resources"] = resources(res["cells"])
+            res["cached"] = True
+            return res
+        d = done.parent                      # a summary of another version: run again
     d.mkdir(parents=True, exist_ok=True)
     (d / "design.il").write_text(text)
     (d / "synth.ys").write_text(SCRIPT.format(src="design.il", top=top))
@@ -203,6 +206,7 @@ def synthesize(text: str, *, top: str, name: str, cache: Path,
            "dir": str(d),
            "cells": cells, "resources": resources(cells),
            "lut_depth": parse_ltp((d / "ltp_lut.txt").read_text()), "timing": tim,
+           "timing_version": timing.VERSION,
            "seconds": round(seconds, 1), "timing_seconds": round(time.monotonic() - t1, 1),
            "yosys": yosys_version()}
     done.write_text(json.dumps(res, indent=1) + "\n")

@@ -53,9 +53,13 @@ from array import array
 from collections import Counter
 from pathlib import Path
 
-__all__ = ['read_netlist', 'analyse', 'analyse_file', 'merge', 'LEVEL_CELLS',
+__all__ = ['VERSION', 'read_netlist', 'analyse', 'analyse_file', 'merge', 'LEVEL_CELLS',
            'ECP5_SCRIPT', 'ecp5_fmax', 'parse_nextpnr_fmax']
 
+
+#: Version of the summary :func:`analyse` computes: a cached synthesis whose summary has
+#: another version is run again (the netlist it was computed from is not kept).
+VERSION = 1
 
 #: Cells that are one logic level each (Vivado's count).
 LEVEL_CELLS = frozenset({"LUT1", "LUT2", "LUT3", "LUT4", "LUT5", "LUT6", "INV",
