@@ -202,3 +202,26 @@ Info: Max frequency for clock 'clk': 193.54 MHz (PASS at 150.00 MHz)
 def test_parse_nextpnr_fmax():
     assert timing.parse_nextpnr_fmax(NEXTPNR_LOG) == {"clk": 193.54}   # after routing
     assert timing.parse_nextpnr_fmax("Info: Routing complete.\n") == {}
+
+
+def test_timing_table_and_ecp5_text(tmp_path):
+    """The report's timing table: a row per part, the levels in their bins, the DSP and
+    block RAM counts; a part without a summary shows dashes; the ECP5 table says it is
+    not Vivado timing."""
+    from tauflow.tools import render
+    p = tmp_path / "hand.json"
+    p.write_text(json.dumps(hand_made(), indent=2))
+    t = timing.analyse_file(p)
+    L = render.timing_markdown("build x", {"hand": {"timing": t}, "old": {}}, timing.merge([t]))
+    assert L[0].startswith("**Timing evidence, build x**")
+    row = next(ln for ln in L if ln.startswith("| hand "))
+    # 8 endpoints: 0-2 holds 6, 3-4 one (the RAM's address), 5-6 one; max 5, LUT only 3
+    assert row.startswith("| hand | 8 | 6 | 1 | 1 |  |  |  | **5** | 3 | 2 | 1: A 1 B 0 M 1 P 1;")
+    assert row.endswith("| 2: 1 / 0 / **1** |")
+    assert next(ln for ln in L if ln.startswith("| old ")).count("| - ") == 12
+    assert any(ln.startswith("| **all parts** | 8 |") for ln in L)
+    assert render.timing_markdown("y", {"old": {}}, None) == []
+    e = render.ecp5_markdown({"text": "t", "rows": [{"part": "dog", "device": "d",
+                                                      "target_mhz": 150, "fmax_mhz": {"clk": 201.5},
+                                                      "cells": {"LUT4": 10}, "seconds": 3}]})
+    assert "not Xilinx/Vivado timing" in e[0] and "| dog | d | 150 MHz | **clk 201.5 MHz** |" in e[6]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from .synthesis import DEVICES, utilisation
 
-__all__ = ['resource_rows', 'markdown', 'builds_markdown', 'table', 'DEPTH_TEXT', 'RATE_TEXT', 'terms_text', 'sweep_markdown', 'sweep_plots']
+__all__ = ['resource_rows', 'markdown', 'builds_markdown', 'timing_markdown', 'ecp5_markdown', 'table', 'DEPTH_TEXT', 'RATE_TEXT', 'terms_text', 'sweep_markdown', 'sweep_plots']
 
 
 def _fmt(v, nd=1):
@@ -64,6 +64,11 @@ def markdown(rep: dict) -> str:
         L.append(f"- {row['frame_store']} frame store: longest chain of LUTs between "
                  f"registers **{row['lut_depth']} LUT levels** (in part `{row['deepest']}`)")
     L += ["", rep["depth_text"], ""]
+    for row in rep["resources"]:
+        if row.get("parts"):
+            L += timing_markdown(f"{row['build']}, frame store {row['frame_store']}",
+                                 row["parts"], row.get("timing"))
+    L += ecp5_markdown(rep.get("ecp5"))
     s = rep["simulation"]
     L += ["## Throughput (simulation)", ""]
     if s:
@@ -144,6 +149,75 @@ def builds_markdown(builds: list[dict]) -> list[str]:
                  f"{b['ddr_bytes_s'] / 1e6:.0f} ({100 * b['ddr_hp_port_fraction']:.0f}%) | "
                  f"{b['lut_depth']} |")
     L.append("")
+    for b in builds:
+        L += timing_markdown(f"build {b['name']}", b.get("parts", {}), b.get("timing"))
+    return L
+
+
+#: Logic-level bins of the timing table (upper bound inclusive; the last is open).
+LEVEL_BINS = ((0, 2), (3, 4), (5, 6), (7, 8), (9, 10), (11, None))
+
+
+def _timing_cells(t: dict | None) -> str:
+    if not t:
+        return "| - " * (len(LEVEL_BINS) + 6) + "|"
+    lv, d, b = t["levels"], t["dsp"], t["bram"]
+    h = {int(k): v for k, v in lv["histogram"].items()}
+    bins = [sum(v for k, v in h.items() if k >= lo and (hi is None or k <= hi))
+            for lo, hi in LEVEL_BINS]
+    dsp = (f"{d['count']}: A {d['areg']} B {d['breg']} M {d['mreg']} P {d['preg']}; "
+           f"**{d['fully_pipelined']}** full" if d.get("count") else "-")
+    bram = (f"{b['ports_used']}: {b['do_reg']} / {b['fabric_reg']} / **{b['unregistered']}**"
+            if b.get("ports_used") else "-")
+    return (f"| {lv['endpoints']:,} | " + " | ".join(f"{n:,}" if n else "" for n in bins)
+            + f" | **{lv['max']}** | {lv['lut_max']} | {lv['ports_max']} | {dsp} | {bram} |")
+
+
+def timing_markdown(title: str, parts: dict, total: dict | None) -> list[str]:
+    """One table of timing evidence for a build: per part the endpoints (flip-flops, DSP,
+    block RAM, LUT RAM writes) by logic levels on their deepest path, the maximum
+    (Vivado's count, CARRY4 one level each) and LUT / MUXF levels only, the deepest
+    path to an output port, the DSP48E1 registers and the block RAM outputs
+    (:func:`~.timing.analyse`)."""
+    if not any(p.get("timing") for p in parts.values()):
+        return []
+    head = " | ".join(f"{lo}-{hi}" if hi is not None else f"{lo}+" for lo, hi in LEVEL_BINS)
+    L = [f"**Timing evidence, {title}** (Yosys's xc7 mapping, not Vivado timing): "
+         "endpoints by logic levels on their deepest path (LUT, MUXF7/8 and CARRY4 one "
+         "level each, as Vivado counts; *LUT only* leaves CARRY4 out; *to port* is half a "
+         "path, it continues in the next part); DSP48E1 with A / B input, M and P "
+         "registers, *full*: multipliers with inputs registered (in the DSP or straight "
+         "from flip-flops), MREG and PREG; block RAM read outputs: in DO_REG / into "
+         "flip-flops / **into logic**.", "",
+         f"| part | endpoints | {head} | max | LUT only | to port | DSP48E1 | "
+         "BRAM outputs reg / FF / logic |",
+         "| --- | ---: | " + "---: | " * len(LEVEL_BINS) + "---: | ---: | ---: | --- | --- |"]
+    for name, p in parts.items():
+        L.append(f"| {name} " + _timing_cells(p.get("timing")))
+    if total:
+        L.append("| **all parts** " + _timing_cells(total))
+    L.append("")
+    return L
+
+
+def ecp5_markdown(ecp5: dict | None) -> list[str]:
+    """The ECP5 cross-check: routed Fmax of a few parts on another architecture."""
+    if not ecp5:
+        return []
+    L = ["### ECP5 routed Fmax, a cross-check (not Xilinx/Vivado timing)", "",
+         ecp5["text"], ""]
+    if ecp5.get("rows"):
+        L += ["| part | device | target | routed Fmax | ECP5 cells (LUT4 / FF / MULT18 / "
+              "DP16KD) | s |", "| --- | --- | ---: | ---: | --- | ---: |"]
+        for r in ecp5["rows"]:
+            c = r.get("cells", {})
+            f = ", ".join(f"{k} {v:.1f} MHz" for k, v in r.get("fmax_mhz", {}).items()) \
+                or r.get("error", "-")
+            L.append(f"| {r['part']} | {r.get('device', '-')} | {r.get('target_mhz', 0):g} MHz "
+                     f"| **{f}** | {c.get('LUT4', 0):,} / {c.get('TRELLIS_FF', 0):,} / "
+                     f"{c.get('MULT18X18D', 0)} / {c.get('DP16KD', 0)} | "
+                     f"{r.get('seconds', 0):.0f} |")
+        L.append("")
     return L
 
 

@@ -52,11 +52,12 @@ from pathlib import Path
 from . import render
 from .accuracy import accuracy, truncated_forest
 from .memory import memory
-from .netlist import core_netlist
+from . import timing
+from .netlist import TOP, core_netlist, part_top, stage_sources
 from .synthesis import DEVICES, SCRIPT, synthesize_core, utilisation, yosys_version
 from .throughput import frame_cycles, frame_rates, simulate, stage_cycles
 
-__all__ = ['DEFAULT_ROUTE', 'SWEEP', 'build_entry', 'report', 'sweep', 'main']
+__all__ = ['DEFAULT_ROUTE', 'SWEEP', 'ECP5_PARTS', 'ecp5_crosscheck', 'build_entry', 'report', 'sweep', 'main']
 
 
 #: Which synthesis route ``make report`` takes: the parts one by one, summed, because the
@@ -64,17 +65,54 @@ __all__ = ['DEFAULT_ROUTE', 'SWEEP', 'build_entry', 'report', 'sweep', 'main']
 #: README record the attempts).
 DEFAULT_ROUTE = "stages"
 
+#: Parts of the default build placed and routed on an ECP5 as a cross-check of the
+#: logic levels (mid-sized stages: a few minutes of nextpnr each).
+ECP5_PARTS = ("temporal", "dog")
+
+
+def ecp5_crosscheck(text: str, *, cache: Path, parts=ECP5_PARTS, freq_mhz: float = 150.0,
+                    timeout: float | None = None, log=print) -> dict:
+    """Routed Fmax of ``parts`` (short names of :func:`stage_sources`) of the core whose
+    RTLIL is ``text`` on the ECP5 (:func:`~.timing.ecp5_fmax`); a part that fails, or no
+    nextpnr, is recorded with its error rather than raised."""
+    src = stage_sources(text)
+    rows = []
+    for short in parts:
+        full = f"{TOP}.pipeline.{short}"
+        if full not in src:
+            rows.append({"part": short, "error": "no such part in this build"})
+            continue
+        try:
+            r = timing.ecp5_fmax(src[full], top=part_top(full), name=f"ecp5-{short}",
+                                 cache=cache, freq_mhz=freq_mhz, timeout=timeout)
+        except RuntimeError as e:
+            rows.append({"part": short, "error": str(e).split("\n")[0]})
+            log(f"  ECP5 {short}: {rows[-1]['error']}")
+            continue
+        rows.append({"part": short} | r)
+        log(f"  ECP5 {short}: routed {r['fmax_mhz']} MHz ({r['seconds']:.0f} s"
+            f"{', cached' if r['cached'] else ''})")
+    return {"rows": rows, "text": (
+        "Yosys `synth_ecp5` and nextpnr-ecp5 (yowasp) place and route each part on its own, "
+        "out of context, on a Lattice LFE5UM5G-85F speed grade 8, and report the routed "
+        "clock. A different architecture (4-input LUTs, 18x18 multipliers, another "
+        "router): it shows whether a part's logic depth routes at the build's clock on an "
+        "open flow, it is **not Xilinx timing and not Vivado**, which does not exist on "
+        "this machine.")}
+
 
 def report(*, out: Path, width: int = 320, height: int = 240,
            route: str = DEFAULT_ROUTE, stores=("ddr", "onchip"), sim: bool = True,
            sim_frames_n: int = 3, sim_store: str = "ddr", sim_size=None,
            timeout: float | None = None, cfg=None, forest=None, build=None, fast=None,
-           builds=(), log=print) -> dict:
+           builds=(), ecp5: bool = True, log=print) -> dict:
     """Build, synthesise and simulate the core; write ``report.md`` and ``report.json``
     into ``out`` and return the report.  Default: the default configuration, the shipped
     forest, ``BUILDS["default"]`` (and ``BUILDS["fast"]`` for its rates).  The
     simulation runs the ``sim_store`` variant (the default build's DDR store: the
-    Verilator testbench answers ``m_axi`` from its memory model)."""
+    Verilator testbench answers ``m_axi`` from its memory model).  ``ecp5``: the ECP5
+    place-and-route cross-check of :data:`ECP5_PARTS` (on the first row's netlist, per
+    stage route only)."""
     from tauflow.model.config import DEFAULT
     from tauflow.model.fixed import FixedModel
     from tauflow.model.forest import load_default
@@ -85,7 +123,7 @@ def report(*, out: Path, width: int = 320, height: int = 240,
     base = BUILDS["default"] if build is None else build
     fast = BUILDS["fast"] if fast is None and build is None else fast
     out.mkdir(parents=True, exist_ok=True)
-    rows, secs = [], []
+    rows, secs, ecp5_res = [], [], None
     for store in stores:
         b = base.replace(frame_store=store)
         t0 = time.monotonic()
@@ -107,9 +145,14 @@ def report(*, out: Path, width: int = 320, height: int = 240,
         rows.append({"build": b.name, "frame_store": store, "resources": syn["resources"],
                      "lut_depth": syn["lut_depth"], "deepest": syn["deepest"],
                      "route": syn["route"], "synth_seconds": syn["seconds"],
+                     "timing": timing.merge(v.get("timing") for v in syn["parts"].values()),
                      "parts": {k: {"resources": v["resources"], "lut_depth": v["lut_depth"],
+                                   "timing": v.get("timing"),
                                    "seconds": v["seconds"], "hash": v["hash"]}
                                for k, v in syn["parts"].items()} if route == "stages" else {}})
+        if ecp5 and route == "stages" and ecp5_res is None:
+            ecp5_res = ecp5_crosscheck(text, cache=out / "synth", timeout=timeout, log=log)
+            ecp5_res["build"] = f"{b.name}, frame store {store}"
     route_text = ("whole core flattened in one Yosys run" if route == "full" else
                   "per stage: each pipeline stage (and the register block, and the glue "
                   "logic of the top and pipeline modules) synthesised on its own and the "
@@ -141,7 +184,7 @@ def report(*, out: Path, width: int = 320, height: int = 240,
                                           "full_core": full},
         "resources": rows, "depth_text": render.DEPTH_TEXT, "simulation": sim_res,
         "stage_cycles": st, "frame_rates": rates, "rate_text": render.RATE_TEXT,
-        "memory": mem,
+        "memory": mem, "ecp5": ecp5_res,
         "memory_measured": {"fps": model_fps,
                             "bandwidth": (rd + wr) * width * height * model_fps},
     }
@@ -187,7 +230,9 @@ def build_entry(cfg, forest, build, *, out: Path, route: str = DEFAULT_ROUTE,
              "xc7z045_percent": {"lut": z["LUT"], "ff": z["FF"], "dsp": z["DSP48E1"],
                                  "ramb36": z["RAMB36"]},
              "lut_depth": syn["lut_depth"], "deepest": syn["deepest"],
-             "parts": {k: {"resources": v["resources"], "lut_depth": v["lut_depth"]}
+             "timing": timing.merge(v.get("timing") for v in syn["parts"].values()),
+             "parts": {k: {"resources": v["resources"], "lut_depth": v["lut_depth"],
+                           "timing": v.get("timing")}
                        for k, v in syn["parts"].items()}}
     if sim:
         s = simulate(cfg, forest, b, w, h, frames=frames, log=log)
@@ -312,6 +357,8 @@ def main(argv=None) -> int:
                    help="frame store(s) of the report's rows (default both)")
     p.add_argument("--images", type=int, help="sweep: first N Table 1 images only")
     p.add_argument("--timeout", type=float, help="seconds allowed per Yosys run")
+    p.add_argument("--no-ecp5", action="store_true",
+                   help="skip the ECP5 place-and-route cross-check of ECP5_PARTS")
     p.add_argument("--reference", default="build/eval/flow.json",
                    help="sweep: the `make eval` flow.json quoted beside a run on fewer images")
     a = p.parse_args(argv)
@@ -346,7 +393,8 @@ def main(argv=None) -> int:
                 sim_size = tuple(int(v) for v in a.sim_size.lower().split("x"))
             rep = report(out=out, route=a.synth, stores=stores, sim=not a.no_sim,
                          sim_frames_n=a.frames, sim_size=sim_size, timeout=a.timeout,
-                         builds=tuple(n for n in a.builds.split(",") if n))
+                         builds=tuple(n for n in a.builds.split(",") if n),
+                         ecp5=not a.no_ecp5)
             print(render.table(rep))
             print(f"{out}/report.md, report.json ({time.monotonic() - t0:.0f} s)")
     except (RuntimeError, ValueError, OSError) as e:
