@@ -7,7 +7,7 @@ JOBS    ?= 2
 
 export PYTHONHASHSEED := 0
 
-.PHONY: all venv verilog ip formal notebook report report-sweep test regress eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
+.PHONY: all venv verilog ip formal notebook report report-sweep test regress mutate eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
         ablate sweep stages clean
 
 all: eval
@@ -41,8 +41,14 @@ formal: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -n $(JOBS) -m "not slow" tests
 
+# The tests unmutated first (a killed mutant means something only if its tests pass
+# without it), then the mutants, one test process at a time (tools/mutate.py).
 regress: $(STAMP)
 	$(PY) -m pytest -n $(JOBS) tests
+	$(PY) -m tauflow.tools.mutate
+
+mutate: $(STAMP)
+	$(PY) -m tauflow.tools.mutate
 
 eval: eval-flow eval-ttc eval-ttc-fixed
 
