@@ -29,7 +29,11 @@
    clock (see :func:`frame_rates` for how each is computed).
 3. **Logic depth**: the longest chain of LUTs between registers (Yosys ``ltp`` over
    the LUT cells of the synthesised netlist), an Fmax indicator only: no placement,
-   no routing, carry chains and DSP / BRAM paths not included.
+   no routing, carry chains and DSP / BRAM paths not included.  Beside it the timing
+   evidence of :mod:`~.timing` per part and per build: endpoints by logic levels (a
+   histogram; CARRY4 counted one level a cell, as Vivado counts), DSP48E1 input,
+   multiplier and output registers, block RAM output registers; and an ECP5 place and
+   route of :data:`ECP5_PARTS` (nextpnr-ecp5) as a routed cross-check, not Vivado timing.
 4. **Memory**: node memory of the shipped forest (used words, allocated words) beside
    the paper's 85 kB, the frame store's size and its external-memory bandwidth.
 
