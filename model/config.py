@@ -105,11 +105,18 @@ class Formats:
     #: DoG output = the frame-history word.
     dog: Fmt = Fmt(12, 4)
     temporal_coef: Fmt = Fmt(18, 17)
-    #: Real and imaginary parts of each temporal Gabor output.
-    temporal: Fmt = Fmt(16, 8)
+    #: Real and imaginary parts of each temporal Gabor output; the word of the
+    #: horizontal channel's spatial line memory.  sQ7.4, 12 bits (was sQ7.8, 16).
+    temporal: Fmt = Fmt(12, 4)
     spatial_coef: Fmt = Fmt(18, 17)
-    #: Gauss(y) (horizontal channel) or Gauss(x) (vertical channel) of the temporal outputs.
-    spatial_mid: Fmt = Fmt(18, 10)
+    #: Gauss(y) (horizontal channel) or Gauss(x) (vertical channel) of the temporal
+    #: outputs; the word of the vertical channel's spatial line memory.  sQ7.5, 13 bits
+    #: (was sQ7.10, 18).  With ``temporal`` the narrowest pair that passes both the width
+    #: sweep's 2% test (MAE -0.1%, TTC RMS -2.5% against the float model, each alone)
+    #: and the per-pixel test against the float flow (``tests/test_fixed.py``; at 12
+    #: bits here the mean difference from the float flow doubles on some images); the
+    #: two line memories are 29% smaller.
+    spatial_mid: Fmt = Fmt(13, 5)
     #: Real and imaginary parts of each complex spatial Gabor output.
     spatial: Fmt = Fmt(18, 10)
     #: Fractional bits of log2 in the normalised and opponent features, and the

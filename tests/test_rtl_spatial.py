@@ -77,7 +77,8 @@ def test_schedule():
     assert SpatialEnergy.multipliers_of(cfg=DEFAULT, cycles=60) == 106
     assert SpatialEnergy.cycles_per_pixel(cfg=DEFAULT, cycles=8) == 8
     assert SpatialEnergy.cycles_per_pixel(cfg=DEFAULT, cycles=1) == 1
-    assert SpatialEnergy.memory_bits(cfg=DEFAULT, width=320) == 7_398_400
+    # 40 lines x 320 columns x 17 signals x (12-bit temporal + 13-bit Gauss words)
+    assert SpatialEnergy.memory_bits(cfg=DEFAULT, width=320) == 40 * 320 * 17 * (12 + 13)
     for cfg in CONFIGS.values():
         for cyc in (1, 2, 3, 7, 60):
             n, lanes, sq_lanes, sq_slots = gabor_plan(cfg, cyc)
@@ -195,7 +196,7 @@ def test_folded_schedule():
     # per channel 17 Gauss + 17 x 4 Gabor + the lanes' squarers
     assert FoldedSpatialEnergy.multipliers_of(cfg=cfg, cycles=44) == 2 * (17 + 68 + 4)
     # a line memory (41 lines) and a row memory (41 elements) per channel
-    assert FoldedSpatialEnergy.memory_bits(cfg=cfg, width=320) == 41 * 321 * 17 * (16 + 18)
+    assert FoldedSpatialEnergy.memory_bits(cfg=cfg, width=320) == 41 * 321 * 17 * (12 + 13)
     small = small_config()                           # 9 taps, 5 signals, 3 x 2 groups
     assert combine_period(small, 9) == 10            # one group a lane: 4 + 6 cycles
     assert FoldedSpatialEnergy.cycles_per_pixel(cfg=small, cycles=0) == 10
@@ -266,7 +267,7 @@ def test_laned_schedule():
     assert FoldedSpatialEnergy.multipliers_of(cfg=cfg, cycles=11) == 2 * 4 * (9 + 68 + 4)
     # the line memories are split between the lanes, the row memories copied
     assert FoldedSpatialEnergy.memory_bits(cfg=cfg, width=640, cycles=11) == (
-        (41 * 640 + 4 * (41 + 7)) * 17 * (16 + 18))
+        (41 * 640 + 4 * (41 + 7)) * 17 * (12 + 13))
     with pytest.raises(ValueError, match="divide"):
         FoldedSpatialEnergy(cfg=cfg, width=642, height=8, cycles=11)
 
