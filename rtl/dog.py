@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-from amaranth.hdl import Module, Shape
+from amaranth.hdl import Module
 from amaranth.lib import data, stream, wiring
-from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.wiring import In, Out
 
 from tauflow.model import fixed
@@ -14,6 +13,7 @@ from .fir import SymmetricFir, fir_schedule
 from .layouts import dog_layout, pixel_layout, shape_of
 from .line_window import LineWindow
 from .row_window import RowWindow
+from .streams import queue
 
 __all__ = ["DoG"]
 
@@ -115,8 +115,7 @@ class DoG(wiring.Component):
         # The horizontal window takes no input while it emits the r padding columns of a
         # line (r * cycles cycles); the vertical filter keeps going into this FIFO, so the
         # next line's first r columns are waiting when the line starts.
-        m.submodules.gap = gap = SyncFIFOBuffered(
-            width=Shape.cast(vfir.o.payload.shape()).width, depth=n // 2 + 2)
+        m.submodules.gap = gap = queue(vfir.o.payload.shape(), n // 2 + 2)
         m.d.comb += [
             gap.w_data.eq(vfir.o.payload.as_value()),
             gap.w_en.eq(vfir.o.valid),

@@ -27,7 +27,7 @@ from tauflow.model.fixedpoint import bits_for
 
 from .arith import delay, interval, round_shift, saturate
 from .layouts import element_layout, energies_shape, energy_layout, shape_of, temporal_layout
-from .spatial_energy import SpatialEnergy, _signals, fork, gap_fifo, join
+from .spatial_energy import SpatialEnergy, _signals, fork_channels, gap_fifo, join_channels
 
 __all__ = ["FoldedFilter", "LanedFilter", "FoldedSpatialEnergy", "spatial_lanes", "combine_groups", "combine_plan",
            "combine_period", "spatial_stage"]
@@ -687,7 +687,7 @@ class FoldedSpatialEnergy(wiring.Component):
         m.submodules.v_gauss = v_gauss = filt("x", "gauss", t_code)
         m.submodules.v_gabor = v_gabor = filt("y", "gabor", m_code)
 
-        fork(m, self.i, data.ArrayLayout(t_code, nsig), F, h_gauss.i, v_gap)
+        fork_channels(m, self.i, data.ArrayLayout(t_code, nsig), F, h_gauss.i, v_gap)
 
         m.d.comb += [h_gap.w_data.eq(h_gauss.o.payload.as_value()),
                      h_gap.w_en.eq(h_gauss.o.valid), h_gauss.o.ready.eq(h_gap.w_rdy),
@@ -697,7 +697,7 @@ class FoldedSpatialEnergy(wiring.Component):
                      v_gap.r_en.eq(v_gauss.i.ready)]
         wiring.connect(m, v_gauss.o, v_gabor.i)
 
-        join(m, h_gabor.o, v_gabor.o, self.o)
+        join_channels(m, h_gabor.o, v_gabor.o, self.o)
         return m
 
 

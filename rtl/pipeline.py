@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from amaranth.hdl import Cat, Module, Mux, Signal, unsigned
-from amaranth.lib import fifo, stream, wiring
+from amaranth.hdl import Cat, Module, Mux, unsigned
+from amaranth.lib import stream, wiring
 from amaranth.lib.wiring import In, Out
 from amaranth.utils import ceil_log2
 
@@ -23,37 +23,13 @@ from .frame_sync import BankSwitch, FrameLatch, FrameValidity
 from .framer import FrameError, Framer
 from .layouts import pixel_layout, result_layout
 from .smooth import Smooth
+from .streams import StreamRegister, queue
 from .folded import spatial_stage
 from .temporal_gabor import TemporalGabor
 from .ttc_lut import TtcLut
 from .tree_engine import node_depth
 
 __all__ = ["Build", "BUILDS", "Pipeline"]
-
-
-class StreamRegister(wiring.Component):
-    """One beat of buffering: a register between a producer that holds its whole
-    datapath while its output waits and a consumer that keeps a beat on its input for
-    the cycles it works on it.  Without it the two take turns (the producer computes the
-    next beat only once the consumer has finished with the last: their cycles per pixel
-    add up); with it they overlap.  ``i.ready`` is ``~full | o.ready``.
-
-    Parameters
-    ----------
-    layout : the payload
-    """
-
-    def __init__(self, layout):
-        super().__init__({"i": In(stream.Signature(layout)), "o": Out(stream.Signature(layout))})
-
-    def elaborate(self, platform):
-        m = Module()
-        m.d.comb += self.i.ready.eq(~self.o.valid | self.o.ready)
-        with m.If(self.i.valid & self.i.ready):
-            m.d.sync += [self.o.valid.eq(1), self.o.payload.eq(self.i.payload)]
-        with m.Elif(self.o.ready):
-            m.d.sync += self.o.valid.eq(0)
-        return m
 
 
 @dataclass(frozen=True)
@@ -313,8 +289,8 @@ class Pipeline(wiring.Component):
         flow = border.o
         # Debug: the flow waits in a FIFO for its pixel's result (fork here, join below).
         if b.debug:
-            m.submodules.flow_fifo = ffifo = fifo.SyncFIFOBuffered(
-                width=2 * cfg.fx.flow.width, depth=self.flow_fifo_depth(cfg, w))
+            m.submodules.flow_fifo = ffifo = queue(2 * cfg.fx.flow.width,
+                                                      self.flow_fifo_depth(cfg, w))
             m.d.comb += [dv.i.valid.eq(flow.valid & ffifo.w_rdy),
                          ffifo.w_en.eq(flow.valid & dv.i.ready),
                          ffifo.w_data.eq(Cat(flow.payload.vx, flow.payload.vy)),
@@ -325,8 +301,7 @@ class Pipeline(wiring.Component):
 
         wiring.connect(m, dv.o, sm.i)
         if b.debug:
-            m.submodules.div_fifo = dfifo = fifo.SyncFIFOBuffered(
-                width=cfg.fx.div.width, depth=self.div_fifo_depth(cfg))
+            m.submodules.div_fifo = dfifo = queue(cfg.fx.div.width, self.div_fifo_depth(cfg))
             m.d.comb += [lut.i.valid.eq(sm.o.valid & dfifo.w_rdy),
                          dfifo.w_en.eq(sm.o.valid & lut.i.ready),
                          dfifo.w_data.eq(sm.o.payload.div_s),

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-from amaranth.hdl import Const, EnableInserter, Module, Mux, Shape, Signal, signed
+from amaranth.hdl import Const, EnableInserter, Module, Mux, Signal, signed
 from amaranth.lib import data, stream, wiring
 from amaranth.lib.fifo import SyncFIFOBuffered
 from amaranth.lib.wiring import In, Out
@@ -20,6 +20,7 @@ from .arith import delay, round_shift, saturate, sum_tree
 from .fir import SymmetricFir, fir_schedule
 from .layouts import (element_layout, energies_shape, energy_layout, shape_of,
                       temporal_layout, window_layout)
+from . import streams
 from .line_window import LineWindow
 from .row_window import RowWindow
 
@@ -36,9 +37,9 @@ def _signals(cfg: Config) -> tuple[int, ...]:
 
 
 def gap_fifo(cfg: Config, layout) -> SyncFIFOBuffered:
-    """The FIFO of ``ns // 2 + 2`` beats of ``layout`` that lets one channel go on while
+    """The queue of ``ns // 2 + 2`` beats of ``layout`` that lets one channel go on while
     the other spends the ``r`` padding steps of a line."""
-    return SyncFIFOBuffered(width=Shape.cast(layout).width, depth=cfg.ns // 2 + 2)
+    return streams.queue(layout, cfg.ns // 2 + 2)
 
 
 def gauss_outputs(cfg: Config):
@@ -553,7 +554,7 @@ class SpatialEnergy(wiring.Component):
         m.submodules.v_ywin = v_ywin = LineWindow(size=n, elem=m_elem, width=w, height=h)
         m.submodules.v_gabor = v_gabor = GaborEnergy(cfg=cfg, cycles=self._req)
 
-        fork(m, self.i, t_elem, F, h_ywin.i, v_gap)
+        fork_channels(m, self.i, t_elem, F, h_ywin.i, v_gap)
 
         wiring.connect(m, h_ywin.o, h_gauss.i)
         fifo_link(h_gap, h_gauss.o, h_xwin.i)
@@ -565,47 +566,33 @@ class SpatialEnergy(wiring.Component):
         wiring.connect(m, v_gauss.o, v_ywin.i)
         wiring.connect(m, v_ywin.o, v_gabor.i)
 
-        join(m, h_gabor.o, v_gabor.o, self.o)
+        join_channels(m, h_gabor.o, v_gabor.o, self.o)
         return m
 
 
-def fork(m, src, elem_layout, n_pos: int, h_sink, v_fifo):
+def fork_channels(m, src, elem_layout, n_pos: int, h_sink, v_fifo):
     """The temporal beat on ``src`` (``re[0..F-1]``, ``im[1..F-1]`` as the ``2F - 1``
     elements of ``elem_layout``, ``F = n_pos``) to both channels: the stream ``h_sink``
-    and the FIFO ``v_fifo``; each takes it once, the input moves when both have."""
+    and the queue ``v_fifo`` (:func:`.streams.fork`: each takes it once, the input moves
+    when both have)."""
     elem = Signal(element_layout(elem_layout))
     for j in range(2 * n_pos - 1):
         v = src.payload.re[j] if j < n_pos else src.payload.im[j - n_pos + 1]
         m.d.comb += elem.data[j].eq(v)
-    m.d.comb += [elem.sof.eq(src.payload.sof), elem.eol.eq(src.payload.eol)]
-    h_done, v_done = Signal(), Signal()
-    h_ok = h_sink.ready | h_done
-    v_ok = v_fifo.w_rdy | v_done
-    m.d.comb += [
-        h_sink.valid.eq(src.valid & ~h_done),
-        h_sink.payload.eq(elem),
-        v_fifo.w_en.eq(src.valid & ~v_done),
-        v_fifo.w_data.eq(elem.as_value()),
-        src.ready.eq(h_ok & v_ok),
-    ]
-    with m.If(src.valid & h_ok & v_ok):
-        m.d.sync += [h_done.eq(0), v_done.eq(0)]
-    with m.Else():
-        with m.If(h_sink.valid & h_sink.ready):
-            m.d.sync += h_done.eq(1)
-        with m.If(v_fifo.w_en & v_fifo.w_rdy):
-            m.d.sync += v_done.eq(1)
+    m.d.comb += [elem.sof.eq(src.payload.sof), elem.eol.eq(src.payload.eol),
+                 h_sink.payload.eq(elem), v_fifo.w_data.eq(elem.as_value())]
+    streams.fork(m, src.valid, src.ready, [(h_sink.valid, h_sink.ready),
+                                           (v_fifo.w_en, v_fifo.w_rdy)])
 
 
-def join(m, h_src, v_src, dst):
+def join_channels(m, h_src, v_src, dst):
     """Both channels' energies of a pixel (streams ``h_src``, ``v_src``) leave together
-    on ``dst`` (:func:`~.layouts.energy_layout`); the framing is the horizontal one's."""
+    on ``dst`` (:func:`~.layouts.energy_layout`, :func:`.streams.join`); the framing is
+    the horizontal one's."""
     m.d.comb += [
-        dst.valid.eq(h_src.valid & v_src.valid),
-        h_src.ready.eq(dst.ready & v_src.valid),
-        v_src.ready.eq(dst.ready & h_src.valid),
         dst.payload.ex.eq(h_src.payload.data),
         dst.payload.ey.eq(v_src.payload.data),
         dst.payload.sof.eq(h_src.payload.sof),
         dst.payload.eol.eq(h_src.payload.eol),
     ]
+    streams.join(m, [h_src, v_src], dst.valid, dst.ready)
