@@ -11,7 +11,7 @@ from amaranth.back import rtlil
 from amaranth.lib import memory, wiring
 from amaranth.lib.wiring import In, Out
 
-from tauflow.tools import synthesis, timing
+from tauflow.tools import ecp5, synthesis, timing
 
 
 def _cell(type_, conns, outs=("O",), params=None):
@@ -200,8 +200,8 @@ Info: Max frequency for clock 'clk': 193.54 MHz (PASS at 150.00 MHz)
 
 
 def test_parse_nextpnr_fmax():
-    assert timing.parse_nextpnr_fmax(NEXTPNR_LOG) == {"clk": 193.54}   # after routing
-    assert timing.parse_nextpnr_fmax("Info: Routing complete.\n") == {}
+    assert ecp5.parse_nextpnr_fmax(NEXTPNR_LOG) == {"clk": 193.54}   # after routing
+    assert ecp5.parse_nextpnr_fmax("Info: Routing complete.\n") == {}
 
 
 def test_timing_table_and_ecp5_text(tmp_path):

@@ -57,6 +57,7 @@ from . import render
 from .accuracy import accuracy, truncated_forest
 from .memory import memory
 from . import timing
+from .ecp5 import ecp5_fmax
 from .netlist import TOP, core_netlist, part_top, stage_sources
 from .synthesis import DEVICES, SCRIPT, synthesize_core, utilisation, yosys_version
 from .throughput import frame_cycles, frame_rates, simulate, stage_cycles
@@ -77,7 +78,7 @@ ECP5_PARTS = ("temporal", "dog")
 def ecp5_crosscheck(text: str, *, cache: Path, parts=ECP5_PARTS, freq_mhz: float = 150.0,
                     timeout: float | None = None, log=print) -> dict:
     """Routed Fmax of ``parts`` (short names of :func:`stage_sources`) of the core whose
-    RTLIL is ``text`` on the ECP5 (:func:`~.timing.ecp5_fmax`); a part that fails, or no
+    RTLIL is ``text`` on the ECP5 (:func:`~.ecp5.ecp5_fmax`); a part that fails, or no
     nextpnr, is recorded with its error rather than raised."""
     src = stage_sources(text)
     rows = []
@@ -87,7 +88,7 @@ def ecp5_crosscheck(text: str, *, cache: Path, parts=ECP5_PARTS, freq_mhz: float
             rows.append({"part": short, "error": "no such part in this build"})
             continue
         try:
-            r = timing.ecp5_fmax(src[full], top=part_top(full), name=f"ecp5-{short}",
+            r = ecp5_fmax(src[full], top=part_top(full), name=f"ecp5-{short}",
                                  cache=cache, freq_mhz=freq_mhz, timeout=timeout)
         except RuntimeError as e:
             rows.append({"part": short, "error": str(e).split("\n")[0]})
