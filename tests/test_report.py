@@ -317,3 +317,35 @@ def test_tools_run_as_commands(module):
                        text=True, timeout=120)
     assert p.returncode == 0, p.stderr
     assert p.stdout.startswith(f"usage: python -m {module}")
+
+
+def _memories_rtlil(ram_init, rom_init):
+    from amaranth.back import rtlil
+
+    class Two(wiring.Component):
+        def __init__(self):
+            super().__init__({"a": In(3), "d": In(8), "we": In(1), "q": Out(16)})
+
+        def elaborate(self, platform):
+            m = Module()
+            m.submodules.ram = ram = Memory(shape=8, depth=8, init=ram_init)
+            m.submodules.rom = rom = Memory(shape=8, depth=8, init=rom_init)
+            w, r1, r2 = ram.write_port(), ram.read_port(), rom.read_port()
+            m.d.comb += [w.addr.eq(self.a), w.data.eq(self.d), w.en.eq(self.we),
+                         r1.addr.eq(self.a), r2.addr.eq(self.a),
+                         self.q.eq(r1.data | (r2.data << 8))]
+            return m
+
+    return rtlil.convert(Two(), name="two", emit_src=False)
+
+
+def test_parts_differing_only_in_written_contents_share_a_key():
+    """The tree engines' rule: only a written memory's initial contents are blanked."""
+    base = _memories_rtlil(list(range(8)), [3] * 8)
+    other_ram = _memories_rtlil([7] * 8, [3] * 8)
+    other_rom = _memories_rtlil(list(range(8)), [5] * 8)
+    assert base != other_ram and base != other_rom
+    key = synthesis.without_written_contents
+    assert key(base) == key(other_ram)
+    assert key(base) != key(other_rom)
+    assert key(base) != base                    # something was blanked

@@ -217,6 +217,31 @@ def synthesize(text: str, *, top: str, name: str, cache: Path,
     return res
 
 
+_MODULE_BODY = re.compile(r"^module .*?^end\n", re.M | re.S)
+_CELL = re.compile(r"^  cell (\S+) \S+\n(.*?)^  end\n", re.M | re.S)
+_MEMID = re.compile(r'parameter \\MEMID "([^"]*)"')
+_DATA = re.compile(r"(connect \\DATA \d+')[01xz]+")
+
+
+def without_written_contents(text: str) -> str:
+    """RTLIL ``text`` with the initial data of every memory that has a write port in its
+    module blanked (its width kept): what two parts that differ only in such contents
+    share.  Read-only memories (ROMs, which synthesis may fold into logic) keep theirs."""
+    out, pos = [], 0
+    for mod in _MODULE_BODY.finditer(text):
+        body = mod.group(0)
+        cells = [(m.group(1), m.group(2), m.span()) for m in _CELL.finditer(body)]
+        written = {i.group(1) for kind, b, _ in cells if kind == "$memwr_v2"
+                   for i in [_MEMID.search(b)] if i}
+        for kind, b, (x, y) in cells:
+            i = _MEMID.search(b) if kind == "$meminit_v2" else None
+            if i and i.group(1) in written:
+                a = mod.start() + x
+                out += [text[pos:a], _DATA.sub(r"\1", text[a:mod.start() + y])]
+                pos = mod.start() + y
+    return "".join(out) + text[pos:]
+
+
 def synthesize_core(text: str, *, name: str, cache: Path, route: str = "stages",
                     timeout: float | None = None, log=print) -> dict:
     """Resources of the core whose RTLIL is ``text``: ``route="full"`` one flattened
@@ -233,6 +258,7 @@ def synthesize_core(text: str, *, name: str, cache: Path, route: str = "stages",
     if route != "stages":
         raise ValueError(f"route must be 'full' or 'stages', not {route!r}")
     parts = {}
+    same = {}       # netlist but memory contents -> the part synthesised for it
     for part, src in stage_sources(text).items():
         short = part.removeprefix(f"{TOP}.pipeline.").removeprefix(f"{TOP}.")
         # Named after a placeholder, so parts that differ only in their hierarchy name
@@ -241,6 +267,16 @@ def synthesize_core(text: str, *, name: str, cache: Path, route: str = "stages",
             src_, top_ = src, TOP
         else:
             src_, top_ = src.replace(part.removesuffix("/glue"), "@part"), "\\@part"
+        # Parts that differ only in the initial contents of memories that have a write
+        # port (the tree engines' node memories: block RAM, whose contents change no
+        # cell) share one synthesis too.
+        key = hashlib.sha256(without_written_contents(src_).encode()).hexdigest()
+        if key in same:
+            r = dict(parts[same[key]], cached=True, same_as=same[key])
+            log(f"  synthesis {name} / {short}: as {same[key]} (only memory contents differ)")
+            parts[short] = r
+            continue
+        same[key] = short
         try:
             r = synthesize(src_, top=top_, name=f"{name}-{short}", cache=cache,
                            timeout=timeout)
