@@ -26,7 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from amaranth.back import rtlil
-from amaranth.hdl import Assert, Cat, ClockDomain, Cover, Module, Mux, Signal, Value
+from amaranth.hdl import (Assert, Assume, Cat, ClockDomain, Cover, Fragment, Module, Mux,
+                          Signal, Value)
 from amaranth.lib import wiring
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -212,6 +213,172 @@ def _cut_stages() -> str:
     return f"cutpoint -noscopeinfo {sel}"
 
 
+#: The DDR history the AXI4 proofs take: the small configuration (nt = 5, so 4 banks), a
+#: 4 x 2 frame of two 4-pixel chunks, 16-bit data (4 beats a burst), two slots, and
+#: bank 0 eight bytes below a 4 KB boundary, so the banks straddle one.
+DDR_SMALL = dict(width=4, height=2, base=0x1000 - 8, data_width=16, burst_pixels=4,
+                 slots=2, addr_width=16)
+
+_LOCALS: dict[int, dict] = {}
+
+
+def _elaborate_keeping_locals(dut):
+    """``Fragment.get(dut, None)``, keeping the local variables of
+    :meth:`DdrHistory.elaborate` (its state registers) in ``_LOCALS[id(dut)]``: the
+    proof's invariants name the registers there, so no probe is added to the RTL.  A
+    renamed register is a ``KeyError`` in the harness, never a weaker proof."""
+    from tauflow.rtl.ddr_history import DdrHistory
+    code = DdrHistory.elaborate.__code__
+
+    def profile(frame, event, arg):
+        if event == "return" and frame.f_code is code:
+            _LOCALS[id(frame.f_locals["self"])] = dict(frame.f_locals)
+
+    old = sys.getprofile()
+    sys.setprofile(profile)
+    try:
+        frag = Fragment.get(dut, None)
+    finally:
+        sys.setprofile(old)
+    return frag
+
+
+def _mod(a, b, n):
+    """``(a - b) mod 2**n`` as an ``n``-bit value."""
+    return (Value.cast(a) + (1 << n) - b)[:n]
+
+
+def ddr_history_harness(ddr_cls=None, *, lemmas=True, nt=None, **changes) -> Harness:
+    """DdrHistory's AXI4 master port (``m_axi``) against a memory that obeys AXI4 and is
+    otherwise free (any ready, any response, any delay).  Master rules asserted:
+
+    - AW, W, AR: :func:`hold` (valid and the whole payload until ready);
+    - limits: ``*burst`` INCR, ``2 ** *size`` the bus width in bytes, ``*len + 1`` the
+      documented beats per burst (at most 256: the 8-bit field);
+    - 4 KB: a burst on offer never crosses a 4 KB boundary;
+    - W framing: ``wlast`` on a beat exactly when it is beat ``awlen`` of its burst, and
+      W bursts keep in step with AW (the counts differ by at most one);
+    - ``rready`` and ``bready`` high in every cycle (bound 0);
+    - outstanding: read bursts (AR taken, last R not) at most ``min(slots, chunks per
+      frame) * (nt - 1)``, write bursts (AW taken, B not) at most ``min(slots, chunks
+      per frame)``.
+
+    Assumed of the memory: R only while a read burst is outstanding, ``rlast`` exactly
+    on beat ``arlen``; B only for a write burst whose AW and last W were taken; R and B
+    held while not ready.  A reset resets the memory's state too.  ``lemmas`` adds the
+    invariants on the history's registers that make the proof inductive."""
+    from tauflow.rtl.axi4 import BURST_INCR
+    from tauflow.rtl.ddr_history import DdrHistory
+    cfg = small_cfg() if nt is None else small_cfg().replace(nt=nt)
+    d = (ddr_cls or DdrHistory)(cfg=cfg, **{**DDR_SMALL, **changes})
+    m = Module()
+    cd = ClockDomain("sync")
+    m.domains.sync = cd
+    m.submodules.dut = _elaborate_keeping_locals(d)
+    ports = [cd.clk, cd.rst] + free_inputs(m, d)
+    v = _LOCALS[id(d)]
+    axi = d.m_axi
+    beats, banks = d._beats, d._cfg.nt - 1
+    limit = min(d._slots, d._width * d._height // d._burst)
+    size = (d._dw // 8).bit_length() - 1
+    chunk = 2 * d._burst
+
+    hold(m, "AW", axi.awvalid, axi.awready,
+         [axi.awid, axi.awaddr, axi.awlen, axi.awsize, axi.awburst, axi.awlock,
+          axi.awcache, axi.awprot, axi.awqos])
+    hold(m, "W", axi.wvalid, axi.wready, [axi.wdata, axi.wstrb, axi.wlast])
+    hold(m, "AR", axi.arvalid, axi.arready,
+         [axi.arid, axi.araddr, axi.arlen, axi.arsize, axi.arburst, axi.arlock,
+          axi.arcache, axi.arprot, axi.arqos])
+    for ch, addr, ln, sz, burst in (("AW", axi.awaddr, axi.awlen, axi.awsize, axi.awburst),
+                                    ("AR", axi.araddr, axi.arlen, axi.arsize, axi.arburst)):
+        m.d.comb += [
+            Assert((burst == BURST_INCR) & (sz == size) & (ln == beats - 1),
+                   f"{ch}: burst not INCR, size not the bus width or length not "
+                   f"{beats} beats"),
+            Assert(~getattr(axi, f"{ch.lower()}valid")
+                   | (addr[:12] + ((ln + 1) << sz) <= 4096),
+                   f"{ch}: burst crosses a 4 KB boundary"),
+        ]
+    m.d.comb += [Assert(axi.rready, "R: rready low"), Assert(axi.bready, "B: bready low")]
+
+    n = 5
+    cnt = {k: Signal(n, name=f"n_{k}") for k in ("aw", "wl", "b", "ar", "rl")}
+    wb, rb = Signal(9, name="w_beat"), Signal(9, name="r_beat_env")
+    for k, fire in {"aw": axi.awvalid & axi.awready,
+                    "wl": axi.wvalid & axi.wready & axi.wlast,
+                    "b": axi.bvalid & axi.bready, "ar": axi.arvalid & axi.arready,
+                    "rl": axi.rvalid & axi.rready & axi.rlast}.items():
+        with m.If(fire):
+            m.d.sync += cnt[k].eq(cnt[k] + 1)
+    with m.If(axi.wvalid & axi.wready):
+        m.d.sync += wb.eq(Mux(axi.wlast, 0, wb + 1))
+    with m.If(axi.rvalid & axi.rready):
+        m.d.sync += rb.eq(Mux(axi.rlast, 0, rb + 1))
+    rd_out, wr_out = _mod(cnt["ar"], cnt["rl"], n), _mod(cnt["aw"], cnt["b"], n)
+    aw_w = _mod(cnt["aw"], cnt["wl"], n)
+    m.d.comb += [
+        Assert(~axi.wvalid | (axi.wlast == (wb == axi.awlen)),
+               "W: wlast not exactly on beat awlen"),
+        Assert((aw_w == 0) | (aw_w == 1) | (aw_w == (1 << n) - 1),
+               "W: bursts out of step with AW"),
+        Assert(rd_out <= limit * banks, "AR: too many read bursts outstanding"),
+        Assert(wr_out <= limit, "AW: too many write bursts outstanding"),
+    ]
+
+    # The memory obeys AXI4.
+    for ch, valid, ready, payload in (
+            ("R", axi.rvalid, axi.rready, Cat(axi.rid, axi.rdata, axi.rresp, axi.rlast)),
+            ("B", axi.bvalid, axi.bready, Cat(axi.bid, axi.bresp))):
+        stalled, last = Signal(name=f"{ch}__stalled"), Signal(len(payload))
+        m.d.sync += [stalled.eq(valid & ~ready), last.eq(payload)]
+        m.d.comb += Assume(~stalled | (valid & (payload == last)))
+    m.d.comb += [
+        Assume(~axi.rvalid | ((rd_out != 0) & (axi.rlast == (rb == axi.arlen)))),
+        Assume(~axi.bvalid | ((wr_out != 0) & (_mod(cnt["wl"], cnt["b"], n) != 0))),
+        Cover((cnt["wl"] != 0) & (cnt["rl"] != 0)),
+        Cover(cnt["b"] != 0),
+        Cover(rd_out == limit * banks),
+    ]
+
+    if lemmas:
+        base = d._base
+        w_cnt, d_act = v["w_cnt"], v["d_act"]
+        burst_done = (w_cnt == beats) & ~axi.wvalid
+        m.d.comb += [
+            Assert(~axi.awvalid | d_act, "lemma: AW only in a write burst"),
+            Assert(~axi.wvalid | d_act, "lemma: W only in a write burst"),
+            Assert(w_cnt <= beats, "lemma: w_cnt"),
+            Assert(Mux(d_act, wb == Mux(burst_done, 0, w_cnt - axi.wvalid), wb == 0),
+                   "lemma: W beats taken"),
+            Assert(aw_w == _mod(d_act & ~axi.awvalid, d_act & burst_done, n),
+                   "lemma: AW and W bursts"),
+            Assert(~axi.awvalid | (_mod(axi.awaddr, base, 16) % chunk == 0),
+                   "lemma: awaddr aligned"),
+            Assert(~axi.arvalid | (_mod(axi.araddr, base, 16) % chunk == 0),
+                   "lemma: araddr aligned"),
+        ]
+        # Chunks between the start of their reads and their write response:
+        # inflight = reading + ready_rd + pend_wr + (the one writing, before AW) + wr_out.
+        inflight = v["inflight"]
+        later = v["ready_rd"] + v["pend_wr"] + (d_act & axi.awvalid) + wr_out
+        reading = inflight - later
+        r_v, r_end = v["r_v"], v["r_beat"] == beats - 1
+        to_issue = Mux(v["a_act"], banks - v["a_j"], 0) + axi.arvalid
+        r_seen = v["r_beat"] + r_v
+        m.d.comb += [
+            Assert((inflight >= later) & (inflight <= limit), "lemma: chunks in flight"),
+            Assert(rd_out == _mod(banks * reading, to_issue + v["r_j"] + (r_v & r_end), n),
+                   "lemma: read bursts outstanding"),
+            Assert(rb == Mux(r_seen == beats, 0, r_seen), "lemma: R beats"),
+        ]
+        for k in ("d_off", "a_off"):
+            m.d.comb += Assert(v[k] % chunk == 0, f"lemma: {k} aligned")
+        for k in ("d_cur_base", "a_cur_base", "a_addr"):
+            m.d.comb += Assert(_mod(v[k], base, 16) % chunk == 0, f"lemma: {k} aligned")
+    return Harness(m, ports)
+
+
 # --- mutants: each breaks one rule, and its proof must fail --------------------------
 
 
@@ -279,6 +446,49 @@ def _pipeline_mutant(kind):
     return Mutant
 
 
+def _ddr(kind, **changes):
+    """The DDR history harness around mutant ``kind``, without the lemmas (they are
+    invariants of the real registers: the failure must be a port property's)."""
+    return ddr_history_harness(_ddr_mutant(kind), lemmas=False, **changes)
+
+
+def _ddr_mutant(kind):
+    from tauflow.rtl.axi4 import BURST_FIXED
+    from tauflow.rtl.ddr_history import DdrHistory
+
+    class Mutant(DdrHistory):
+        def __init__(self, **kw):
+            super().__init__(**kw)
+            if kind == "4k":             # bank 0 off its burst alignment (not checked)
+                self._base += 2
+
+        def elaborate(self, platform):
+            m = super().elaborate(platform)
+            v, axi = _LOCALS[id(self)], self.m_axi
+            if kind == "aw_drop":        # AW withdrawn before awready
+                with m.If(axi.awvalid & ~axi.awready & axi.wvalid):
+                    m.d.sync += axi.awvalid.eq(0)
+            elif kind == "w_drop":       # the W stream drops wvalid before the last beat
+                with m.If(axi.wvalid & ~axi.wready & ~axi.wlast):
+                    m.d.sync += axi.wvalid.eq(0)
+            elif kind == "ar_change":    # the next burst's address while AR waits
+                with m.If(axi.arvalid & ~axi.arready):
+                    m.d.sync += axi.araddr.eq(v["a_addr"])
+            elif kind == "wlast_early":  # wlast one beat early
+                with m.If(~axi.wvalid | axi.wready):
+                    m.d.sync += axi.wlast.eq(v["w_cnt"] == self._beats - 2)
+            elif kind == "fixed":        # a FIXED write burst
+                m.d.comb += axi.awburst.eq(BURST_FIXED)
+            elif kind == "rready":       # rready withheld while a read is asked
+                m.d.comb += axi.rready.eq(~axi.arvalid)
+            elif kind == "reads_ahead":  # one chunk more read ahead than the slots allow
+                m.d.comb += v["a_start"].eq(~v["a_act"] & (v["inflight"] <= v["limit"]))
+            elif kind == "writes_ahead":  # a chunk's write is never marked as issued
+                m.d.sync += v["pend_wr"].eq(v["pend_wr"] + v["c_done"])
+            return m
+    return Mutant
+
+
 # --- the catalogue -------------------------------------------------------------------
 
 
@@ -288,6 +498,7 @@ class Proof:
     build: object           # () -> Harness
     depth: int
     doc: str
+    cover_depth: int = 10
 
 
 PROOFS = {p.name: p for p in [
@@ -303,6 +514,9 @@ PROOFS = {p.name: p for p in [
           "Core (DDR frame store, debug results), stages cut: m_axis and s_axil rules"),
     Proof("core_onchip", lambda: core_harness("onchip"), 2,
           "Core (on-chip frame store), stages cut: m_axis and s_axil rules"),
+    Proof("ddr_history", lambda: ddr_history_harness(), 2,
+          "DdrHistory (m_axi, AXI4 master), small config, 4 x 2 frame: AXI4 master rules",
+          cover_depth=40),
     Proof("core_default", lambda: core_harness("ddr", cfg="default"), 2,
           "Core, default configuration and build (shipped forest), stages cut (slow)"),
 ]}
@@ -328,6 +542,20 @@ MUTANTS = {
                             "one B per AW"),
     "registers_r_twice": (lambda: registers_harness("small", _registers_mutant("r_twice")),
                           "one R per AR"),
+    "ddr_aw_drop": (lambda: _ddr("aw_drop", nt=3, data_width=32),
+                    "AW: valid dropped"),
+    "ddr_w_drop": (lambda: _ddr("w_drop", nt=3, data_width=32), "W: valid dropped"),
+    "ddr_ar_change": (lambda: _ddr("ar_change"),
+                      "AR: payload changed"),
+    "ddr_4k": (lambda: _ddr("4k"), "crosses a 4 KB boundary"),
+    "ddr_wlast_early": (lambda: _ddr("wlast_early", nt=3, data_width=32),
+                        "wlast not exactly on beat awlen"),
+    "ddr_fixed": (lambda: _ddr("fixed"), "AW: burst not INCR"),
+    "ddr_rready": (lambda: _ddr("rready"), "R: rready low"),
+    "ddr_reads_ahead": (lambda: _ddr("reads_ahead"),
+                        "too many read bursts outstanding"),
+    "ddr_writes_ahead": (lambda: _ddr("writes_ahead", nt=3, data_width=64),
+                         "too many write bursts outstanding"),
     "core_result_drop": (lambda: core_harness("ddr", _pipeline_mutant("drop")),
                          "m_axis: valid dropped"),
     "core_result_change": (lambda: core_harness("onchip", _pipeline_mutant("change")),
@@ -407,17 +635,24 @@ COVER_DEPTH = 10
 
 def run_cover(name: str) -> Result:
     return run_harness(f"cover_{name}", PROOFS[name].build(), mode="cover",
-                       depth=COVER_DEPTH)
+                       depth=PROOFS[name].cover_depth)
 
 
 MUTANT_DEPTH = 8
+
+
+#: Mutants whose counterexample is longer: the DDR history's first write burst starts
+#: after its chunk's 16 read beats (step 27).
+MUTANT_DEPTHS = {"ddr_aw_drop": 17, "ddr_w_drop": 17, "ddr_wlast_early": 16,
+                 "ddr_reads_ahead": 14, "ddr_writes_ahead": 19}
 
 
 def run_mutant(name: str) -> Result:
     """A mutant must fail in BMC from reset: a real counterexample trace, not only a
     failed induction step."""
     build, _ = MUTANTS[name]
-    return run_harness(f"mutant_{name}", build(), mode="bmc", depth=MUTANT_DEPTH)
+    return run_harness(f"mutant_{name}", build(), mode="bmc",
+                       depth=MUTANT_DEPTHS.get(name, MUTANT_DEPTH))
 
 
 # --- structure: an output's combinational input cone --------------------------------
@@ -550,7 +785,7 @@ def main(argv=None) -> int:
             r = run_cover(n[len("cover_"):])
             good = r.status == "PASS"
             print(f"{'ok ' if good else 'BAD'} cover  {n[6:]:24s} {r.status} "
-                  f"(depth {COVER_DEPTH}) {r.seconds:6.1f} s")
+                  f"(depth {PROOFS[n[6:]].cover_depth}) {r.seconds:6.1f} s")
         elif n.startswith("mutant_"):
             k = n[len("mutant_"):]
             r = run_mutant(k)

@@ -2,7 +2,8 @@
 
 SymbiYosys in mode ``prove`` (basecase BMC plus k-induction) with every input free:
 the Framer (the ``s_axis`` sink), the Registers (the ``s_axil`` slave, a small table of
-every access kind and the core's own table) and, ``slow``, the whole Core with the
+every access kind and the core's own table), the DDR history's AXI4 master port
+(``m_axi``, against a memory that obeys AXI4) and, ``slow``, the whole Core with the
 Pipeline's stages cut (``m_axis`` from the Pipeline's result register, ``s_axil``
 through the core's wiring).  Each property is shown able to fail: a mutant that
 breaks it must give a BMC counterexample from reset naming that property.  The
@@ -44,16 +45,24 @@ def test_proof(name):
     assert r.status == "PASS", f"{name}: {r.status}, failed {r.failed}\n{_tail(r.log)}"
 
 
-@pytest.mark.parametrize("name", _params(["framer", "registers_small", "core_ddr"], CORE))
+@pytest.mark.parametrize("name", _params(["framer", "registers_small", "ddr_history",
+                                          "core_ddr"], CORE))
 def test_cover(name):
     """Every Cover reached from reset: a beat held through a stall then taken, a
-    back-to-back transfer, two writes and two reads answered."""
+    back-to-back transfer, two writes and two reads answered; for the DDR history a
+    whole write burst, a whole read burst and a write response, and the most read
+    bursts outstanding that it allows."""
     r = prove.run_cover(name)
     assert r.status == "PASS", f"{name}: {r.status}\n{_tail(r.log)}"
 
 
+#: Mutants whose counterexample takes more than ~10 s to find (three write bursts).
+SLOW_MUTANTS = {"ddr_writes_ahead"}
+
+
 @pytest.mark.parametrize("name", _params(prove.MUTANTS,
-                                         {k for k in prove.MUTANTS if k.startswith("core")}))
+                                         {k for k in prove.MUTANTS if k.startswith("core")}
+                                         | SLOW_MUTANTS))
 def test_mutant_caught(name):
     r = prove.run_mutant(name)
     want = prove.MUTANTS[name][1]
