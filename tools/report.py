@@ -59,7 +59,8 @@ from .memory import memory
 from . import timing
 from .ecp5 import ecp5_fmax
 from .netlist import TOP, core_netlist, part_top, stage_sources
-from .synthesis import DEVICES, SCRIPT, synthesize_core, utilisation, yosys_version
+from .synthesis import (DEVICES, NARROW_MUX_PARTS, SCRIPT, SCRIPT_NARROW_MUX, synthesize_core,
+                        utilisation, yosys_version)
 from .throughput import frame_cycles, frame_rates, simulate, stage_cycles
 
 __all__ = ['DEFAULT_ROUTE', 'SWEEP', 'ECP5_PARTS', 'ecp5_crosscheck', 'build_entry', 'report', 'sweep', 'main']
@@ -184,6 +185,7 @@ def report(*, out: Path, width: int = 320, height: int = 240,
         "generated": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
         "config": cfg.name, "width": width, "height": height, "build": base.name,
         "clock_mhz": base.clock_mhz, "yosys": yosys_version(), "script": SCRIPT,
+        "script_narrow_mux": {"parts": NARROW_MUX_PARTS.pattern, "script": SCRIPT_NARROW_MUX},
         "devices": DEVICES, "synthesis": {"route": route, "route_text": route_text,
                                           "time_text": time_text, "seconds": secs,
                                           "full_core": full},

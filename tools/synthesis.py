@@ -61,6 +61,17 @@ select A:top
 write_json -selected netlist.json
 """
 
+#: The script of the spatial stage's filter banks (:data:`NARROW_MUX_PARTS`): the same
+#: without ``-widemux``.  With it, Yosys 0.70 (WebAssembly) had not left its techmap
+#: pass after 35 minutes on each of the fast build's Gabor banks; without it they take
+#: 4-12 minutes.  Their LUT counts are then if anything high (on the vertical Gauss
+#: bank ``-widemux`` took 16% off them).
+SCRIPT_NARROW_MUX = SCRIPT.replace(" -widemux 5", "")
+
+#: Parts of :func:`synthesize_core` (by the short name it logs) synthesised with
+#: :data:`SCRIPT_NARROW_MUX`.
+NARROW_MUX_PARTS = re.compile(r"^spatial\.[hv]_(gauss|gabor)$")
+
 
 def parse_stat(text: str) -> dict[str, int]:
     """Cell counts by type from Yosys ``stat``: its text output (the ``N cells`` /
@@ -165,8 +176,9 @@ def yosys_version() -> str:
 
 
 def synthesize(text: str, *, top: str, name: str, cache: Path,
-               timeout: float | None = None) -> dict:
-    """Synthesise RTLIL ``text`` (top module ``top``) with :data:`SCRIPT` in
+               timeout: float | None = None, script: str | None = None) -> dict:
+    """Synthesise RTLIL ``text`` (top module ``top``) with ``script`` (default
+    :data:`SCRIPT`) in
     ``cache/<name>-<hash>/`` (the hash of the text, the script and the Yosys version);
     a finished run of the same hash is read back instead.  Returns ``cells``,
     ``resources``, ``lut_depth`` (longest LUT chain), ``timing`` (:func:`~.timing.
@@ -174,7 +186,8 @@ def synthesize(text: str, *, top: str, name: str, cache: Path,
     netlist is deleted after; a cached run whose summary is of another
     :data:`~.timing.VERSION` runs again), ``seconds`` (of the Yosys run that made it), ``hash``,
     ``dir``, ``cached``."""
-    key = hashlib.sha256((SCRIPT + top + yosys_version() + "\0" + canonical(text)).encode()
+    script = SCRIPT if script is None else script
+    key = hashlib.sha256((script + top + yosys_version() + "\0" + canonical(text)).encode()
                          ).hexdigest()[:16]
     d = Path(cache) / f"{re.sub(r'[^A-Za-z0-9_.-]+', '_', name)[:60]}-{key}"
     # The same netlist under another name (a part shared by two builds) is the same run.
@@ -188,7 +201,7 @@ def synthesize(text: str, *, top: str, name: str, cache: Path,
         d = done.parent                      # a summary of another version: run again
     d.mkdir(parents=True, exist_ok=True)
     (d / "design.il").write_text(text)
-    (d / "synth.ys").write_text(SCRIPT.format(src="design.il", top=top))
+    (d / "synth.ys").write_text(script.format(src="design.il", top=top))
     t0 = time.monotonic()
     try:
         p = subprocess.run([*_yosys(), "-q", "-l", "yosys.log", "synth.ys"], cwd=d,
@@ -277,15 +290,16 @@ def synthesize_core(text: str, *, name: str, cache: Path, route: str = "stages",
             parts[short] = r
             continue
         same[key] = short
+        script = SCRIPT_NARROW_MUX if NARROW_MUX_PARTS.match(short) else SCRIPT
         try:
             r = synthesize(src_, top=top_, name=f"{name}-{short}", cache=cache,
-                           timeout=timeout)
+                           timeout=timeout, script=script)
         except RuntimeError:
             if part == "glue":
                 raise
             # Yosys 0.70's ABC9 reintegration asserts on some renamed parts: their own names.
             r = synthesize(src, top=part_top(part), name=f"{name}-{short}", cache=cache,
-                           timeout=timeout)
+                           timeout=timeout, script=script)
         log(f"  synthesis {name} / {short}: {r['seconds']:.0f} s"
             f"{' (cached)' if r['cached'] else ''}; LUT {r['resources']['LUT']}, "
             f"FF {r['resources']['FF']}, DSP {r['resources']['DSP48E1']}, "
