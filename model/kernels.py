@@ -77,6 +77,21 @@ def log2_array(x, out, exps, mants):
 
 
 @njit(**_OPTS)
+def _line_total(e, t, total, q0, n2, nf, keep, en, i, n):
+    """A line's channel total (the sum of its ``nf`` energies, in order) into
+    ``total[q0:q0 + n2]``, and with ``keep`` its energies into ``en[:, :, i]``."""
+    for j in range(n2):
+        t[j] = e[0, j]
+    for f in range(1, nf):
+        for j in range(n2):
+            t[j] += e[f, j]
+    total[q0:q0 + n2] = t
+    if keep:
+        for f in range(nf):
+            en[f // n, f % n, i, :] = e[f]
+
+
+@njit(**_OPTS)
 def energy_features_float(p, nr, n2, c, raw, opponent, raw_scale, x, total, en, keep):
     """Float energies and forest inputs of ``nr x n2`` pixels, a line at a time.
 
@@ -114,16 +129,8 @@ def energy_features_float(p, nr, n2, c, raw, opponent, raw_scale, x, total, en, 
                     u = rr + ii
                     v = ir - ri
                     e[(c - 1 - k) * n + s, j] = u * u + v * v
-        for j in range(n2):
-            t[j] = e[0, j]
-        for f in range(1, nf):
-            for j in range(n2):
-                t[j] += e[f, j]
         q0 = i * n2
-        total[q0:q0 + n2] = t
-        if keep:
-            for f in range(nf):
-                en[f // n, f % n, i, :] = e[f]
+        _line_total(e, t, total, q0, n2, nf, keep, en, i, n)
         if raw:
             for j in range(n2):
                 for f in range(nf):
@@ -196,16 +203,8 @@ def energy_features_fixed(p, nr, n2, c, raw, opponent, half, scale, s_lo, s_hi,
                     u = _round_sat(rr + ii, half, scale, s_lo, s_hi)
                     v = _round_sat(ir - ri, half, scale, s_lo, s_hi)
                     e[(c - 1 - k) * n + s, j] = u * u + v * v
-        for j in range(n2):
-            t[j] = e[0, j]
-        for f in range(1, nf):
-            for j in range(n2):
-                t[j] += e[f, j]
         q0 = i * n2
-        total[q0:q0 + n2] = t
-        if keep:
-            for f in range(nf):
-                en[f // n, f % n, i, :] = e[f]
+        _line_total(e, t, total, q0, n2, nf, keep, en, i, n)
         if opponent or not raw:
             for f in range(nf):
                 for j in range(n2):
