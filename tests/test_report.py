@@ -265,6 +265,10 @@ def test_report_files_small(tmp_path):
     assert rep["resources"][0]["resources"] == row["resources"]
 
 
+# make regress: the whole small core synthesised flat, its timing summary and 3 frames
+# simulated take about 4 minutes alone (make test's budget); each path is in make test
+# on its own (test_synthesize_tiny, tests/test_timing.py, the core testbench tests).
+@pytest.mark.slow
 def test_build_entry_small(tmp_path):
     """A build's entry of the builds table (small configuration, 40 x 32, simulated):
     the fields scripts read, and their arithmetic."""
