@@ -93,8 +93,31 @@ def toolchain_env() -> dict[str, str]:
     env["PATH"] = os.pathsep.join([str(root / "bin"), str(Path(sys.executable).parent),
                                    env.get("PATH", "")])
     # The PyPI build's verilated.mk leaves these two configure results empty.
-    env["MAKEFLAGS"] = "CFG_CXXFLAGS_PCH_I=-include CFG_LDLIBS_THREADS=-pthread"
+    # OPT_FAST (the model's evaluation code, -Os by default): -O1 measured on the small
+    # core (test_core_looming[none], 2026-12-18): build 36 s against 64 s at -Os and
+    # 24 s at -O0, simulation 17 s against 25 s at -Os and 59 s at -O0.  OBJCACHE
+    # (verilated.mk's compiler prefix) shares the runtime objects between builds
+    # (sim/objcache.py).
+    env["MAKEFLAGS"] = ("CFG_CXXFLAGS_PCH_I=-include CFG_LDLIBS_THREADS=-pthread OPT_FAST=-O1 "
+                        f"OBJCACHE={_objcache_wrapper()}")
+    env["TAUFLOW_OBJCACHE"] = str(BUILD / ".objcache")
     return env
+
+
+@functools.lru_cache(maxsize=1)
+def _objcache_wrapper() -> Path:
+    """A one-line shell script running ``sim/objcache.py`` under this interpreter (a
+    make variable cannot hold the two words safely)."""
+    path = BUILD / ".objcache" / "wrap"
+    text = (f"#!/bin/sh\nexec '{sys.executable}' "
+            f"'{Path(__file__).resolve().parent / 'objcache.py'}' \"$@\"\n")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not path.exists() or path.read_text() != text:
+        tmp = path.with_name(f".wrap.{os.getpid()}")
+        tmp.write_text(text)
+        tmp.chmod(0o755)
+        os.replace(tmp, path)
+    return path
 
 
 @contextlib.contextmanager
