@@ -19,8 +19,9 @@ def opencv_flow_div(frames: np.ndarray, cfg: Config, method: str, masks: dict) -
     """Per frame ``(div_s, valid)`` from OpenCV two-frame flow (Farneback or DIS).
 
     The divergence and smoothing stages are the model's; flow validity is the model's
-    own flow validity at the same output frame (``masks``: frame -> bool map), so both
-    methods average over the same pixels.
+    own flow validity at the same output frame (``masks``: frame -> bool map, on the
+    probe grid of ``cfg.stride`` like the flow sampled here), so both methods average
+    over the same pixels.
     """
     import cv2
 
@@ -32,8 +33,8 @@ def opencv_flow_div(frames: np.ndarray, cfg: Config, method: str, masks: dict) -
             f = cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 4, 21, 5, 7, 1.5, 0)
         else:
             f = dis.calc(a, b, None)
-        div, ok = ttc_mod.divergence(f[..., 0].astype(np.float64), f[..., 1].astype(np.float64),
-                                     mask, mask)
+        fx, fy = (cfg.grid(f[..., i].astype(np.float64)) for i in (0, 1))
+        div, ok = ttc_mod.divergence(fx, fy, mask, mask, cfg.stride)
         out[k] = ttc_mod.smooth(div, ok, cfg)
     return out
 

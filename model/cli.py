@@ -22,7 +22,24 @@ class UsageError(ValueError):
 
 
 def _config(args) -> Config:
-    return PRESETS[getattr(args, "preset", None) or "default"]
+    cfg = PRESETS[getattr(args, "preset", None) or "default"]
+    return _strided(args, cfg)
+
+
+def _stride_arg(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 1 or v & (v - 1):
+        raise argparse.ArgumentTypeError(f"a power of two (1, 2, 4, ...), got {text!r}")
+    return v
+
+
+def _strided(args, cfg: Config) -> Config:
+    """``cfg`` on the probe grid ``--stride`` asks for (unchanged without it)."""
+    s = getattr(args, "stride", None)
+    return cfg if s is None else cfg.replace(stride=s)
 
 
 def _model(args, cfg: Config, method: str = "forest", kind: str | None = None):
@@ -35,7 +52,7 @@ def _model(args, cfg: Config, method: str = "forest", kind: str | None = None):
     forest = Forest.load(args.forest) if getattr(args, "forest", None) else load_default(cfg)
     kind = kind or getattr(args, "model", "float")
     cls = FixedModel if kind == "fixed" else FloatModel
-    return cls(forest.config, forest)
+    return cls(_strided(args, forest.config), forest)
 
 
 def _write_json(path: Path, obj) -> None:
@@ -292,7 +309,18 @@ def cmd_fixed(args) -> int:
         m = oc["used_total"][0]
         print(f"saving: {oc['direct_total'][0] / m:.2f}x fewer multiplications")
         print(f"tree compares per pixel (both channels, worst case): {oc['tree_compares']}")
-        for cpp, what in ((65, "320x240 at 30 fps, 150 MHz"), (10.8, "640x480 at 60 fps, 200 MHz")):
+        if oc["stride"] > 1:
+            print(f"probe grid, stride {oc['stride']}{'':<22} mult/pixel  add/pixel "
+                  "(per camera pixel)")
+            for k, (gm, ga) in oc["grid"].items():
+                print(f"  {k:<44} {gm:>9.1f} {ga:>10.1f}")
+            gm, ga = oc["grid_total"]
+            print(f"  {'total':<44} {gm:>9.1f} {ga:>10.1f}")
+            print(f"saving: {m / gm:.2f}x fewer multiplications than stride 1; tree "
+                  f"compares per camera pixel {oc['grid_tree_compares']:.0f}")
+            m = gm
+        for cpp, what in ((65, "320x240 at 30 fps, 150 MHz"), (10.8, "640x480 at 60 fps, 200 MHz"),
+                          (7.2, "1280x720 at 30 fps, 200 MHz")):
             print(f"multipliers at {cpp} cycles/pixel ({what}): {int(-(-m // cpp))}")
     elif args.what == "image":
         from .nodemem import QuantForest, write_image
@@ -323,6 +351,9 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
         sp.add_argument("--model", choices=("float", "fixed"), default="float",
                         help="float reference or the bit-accurate fixed-point model")
+        sp.add_argument("--stride", type=_stride_arg,
+                        help="probe grid: flow and TTC at every N-th pixel of every N-th "
+                             "row (a power of two; default 1)")
         if jobs:
             sp.add_argument("--jobs", type=int, default=2, help="worker processes")
 

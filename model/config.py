@@ -221,7 +221,15 @@ class Config:
     vote_step: float = 0.1
     vote_eps: float = 0.01
     # --- divergence, smoothing, TTC ------------------------------------------------
-    smooth_size: int | None = None  # None: NS x NS as the paper
+    #: The probe grid: flow, divergence, smoothing and TTC at every ``stride``-th pixel
+    #: of every ``stride``-th row (rows and columns 0, s, 2s, ...; the paper's
+    #: predecessor, Shi & Luo 2018, probed 160x120 points of 320x240), while the filters
+    #: see every camera pixel.  A power of two (the divergence's 1/(2s) is a shift).
+    #: The flow at a grid pixel does not depend on it.
+    stride: int = 1
+    #: Smoothing window side in grid points; None: NS at stride 1, else the odd number
+    #: nearest NS / stride (the same neighbourhood in camera pixels).
+    smooth_size: int | None = None
     invalid_fraction: float = 0.25
     latency_frames: float | None = None
     fps: float = 30.0
@@ -251,6 +259,8 @@ class Config:
             raise ValueError(f"dog_band must satisfy 0 < low < high <= 0.5, got {self.dog_band}")
         if self.ft_count * self.ft_step >= 0.5 or any(not 0 < f < 0.5 for f in self.fs):
             raise ValueError("frequencies must lie below Nyquist (0.5 cycle per sample)")
+        if self.stride < 1 or self.stride & (self.stride - 1):
+            raise ValueError(f"stride must be a power of two, got {self.stride}")
         if self.max_depth > 16 or self.max_splits < 1:
             raise ValueError("max_depth must be at most 16 and max_splits at least 1")
         if 2 * self.max_splits + 1 > 1 << self.fx.node_addr_bits:
@@ -330,7 +340,16 @@ class Config:
 
     @property
     def smooth(self) -> int:
-        return self.ns if self.smooth_size is None else self.smooth_size
+        """Side of the smoothing window, in grid points (``smooth_size``)."""
+        if self.smooth_size is not None:
+            return self.smooth_size
+        return self.ns if self.stride == 1 else (self.ns // self.stride) | 1
+
+    def grid(self, a: np.ndarray) -> np.ndarray:
+        """The probe-grid samples (rows and columns 0, s, 2s, ...) of the last two axes of
+        ``a``: ``a`` itself at stride 1."""
+        s = self.stride
+        return a if s == 1 else a[..., ::s, ::s]
 
     @property
     def max_invalid(self) -> int:

@@ -114,7 +114,8 @@ def shifts(cfg: Config) -> dict:
         "temporal": fx.temporal_coef.frac + fx.dog.frac - fx.temporal.frac,
         "spatial_mid": fx.spatial_coef.frac + fx.temporal.frac - fx.spatial_mid.frac,
         "spatial": fx.spatial_coef.frac + fx.spatial_mid.frac - fx.spatial.frac,
-        "div": fx.recip_frac + fx.flow.frac + 1 - fx.div.frac,
+        # The window sum is of 2 s div (s = stride, a power of two): log2(2 s) more.
+        "div": fx.recip_frac + fx.flow.frac + cfg.stride.bit_length() - fx.div.frac,
     }
     bad = [k for k, v in s.items() if v < 0]
     if bad:
@@ -448,9 +449,10 @@ def bounds(cfg: Config) -> list[dict]:
 
 
 def op_counts(cfg: Config) -> dict:
-    """Multiplications and additions per output pixel, for the direct form of each
+    """Multiplications and additions per camera pixel, for the direct form of each
     stage and for the form the model and RTL use (separable, symmetric pre-add,
-    ``fT >= 0`` only, four real products per complex spatial filter)."""
+    ``fT >= 0`` only, four real products per complex spatial filter), both at stride 1;
+    ``grid``: the used form on the probe grid of ``cfg.stride``."""
     n, nt, ns = cfg.dog_size, cfg.nt, cfg.ns
     F, S = len(cfg.ft_pos), len(cfg.fs)
     nf_all = len(cfg.ft)
@@ -476,9 +478,17 @@ def op_counts(cfg: Config) -> dict:
         "energy": (2 * S * ((F - 1) * 4 + 2), 2 * S * ((F - 1) * 2 + 1)),
     }
     tot = lambda d: (sum(v[0] for v in d.values()), sum(v[1] for v in d.values()))  # noqa: E731
+    # On the probe grid (stride s) per camera pixel: the DoG and the temporal filter still
+    # run at every pixel; the first spatial pass (Gauss along y in the horizontal channel,
+    # along x in the vertical one) only on every s-th line across it; the Gabor pass, the
+    # energies and the trees only at the grid points.
+    s = cfg.stride
+    rate = (1, 1, 1 / s, 1 / s**2, 1 / s**2)
+    grid = {k: (m * r, a * r) for (k, (m, a)), r in zip(used.items(), rate)}
     return {"direct": direct, "used": used, "direct_total": tot(direct),
-            "used_total": tot(used),
-            "tree_compares": 2 * cfg.n_trees * cfg.max_depth}
+            "used_total": tot(used), "stride": s, "grid": grid, "grid_total": tot(grid),
+            "tree_compares": 2 * cfg.n_trees * cfg.max_depth,
+            "grid_tree_compares": 2 * cfg.n_trees * cfg.max_depth / s**2}
 
 
 # --- the model -------------------------------------------------------------------------
@@ -561,12 +571,18 @@ class FixedModel:
         return self.flow_from_dogs(dog(frames, self.cfg), rows, cols)
 
     def from_codes(self, index, vx, vy, ok_x, ok_y) -> FrameResult:
+        """The result of whole-frame flow codes: sampled on the probe grid
+        (``cfg.stride`` = s), then ``div2`` (2 s div in flow codes: the grid neighbours
+        are s pixels apart), smoothing and the TTC code there."""
         cfg = self.cfg
+        g = cfg.grid
+        vx, vy, ok_x, ok_y = g(vx), g(vy), g(ok_x), g(ok_y)
         div2, ok = divergence(vx, vy, ok_x, ok_y)
         ds, valid, _, _ = smooth(div2, ok, cfg)
         code = ttc_codes(ds, valid, cfg, self.cal)
         lsb = cfg.fx.flow.lsb
-        return FrameResult(index, vx * lsb, vy * lsb, ok_x, ok_y, div2 * lsb / 2, ok,
+        return FrameResult(index, vx * lsb, vy * lsb, ok_x, ok_y,
+                           div2 * lsb / (2 * cfg.stride), ok,
                            ds * cfg.fx.div.lsb, valid, ttc_from_code(code, cfg),
                            codes={"vx": vx, "vy": vy, "div2": div2, "div_s": ds, "ttc": code})
 

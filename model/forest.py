@@ -292,6 +292,7 @@ def load_default(cfg: Config | None = None) -> Forest:
         raise ForestError(f"no shipped forest for configuration {cfg.name!r} "
                           f"({path.name}); run `tauflow train`")
     f = Forest.load(path)
-    if f.config != cfg:
+    # The probe grid (stride) samples the flow after the trees: not a training choice.
+    if f.config.replace(stride=cfg.stride) != cfg:
         raise ForestError(f"{path.name} was trained for another configuration")
     return f

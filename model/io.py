@@ -118,8 +118,14 @@ def read_frames(inputs: list[str], min_frames: int = 1, warn=None) -> np.ndarray
 
 def heat_rgb(frame: np.ndarray, ttc: np.ndarray, lo: float, hi: float,
              alpha: float = 0.55) -> np.ndarray:
-    """Figure 6 overlay: TTC clamped to [lo, hi], red short, blue long, invalid uncoloured."""
+    """Figure 6 overlay: TTC clamped to [lo, hi], red short, blue long, invalid uncoloured.
+    A TTC map on a probe grid (``Config.stride`` s: grid point (i, j) at pixel (s i, s j))
+    colours the s x s pixels from its point down and to the right."""
     from matplotlib import colormaps
+
+    if ttc.shape != frame.shape:
+        sy, sx = -(-frame.shape[0] // ttc.shape[0]), -(-frame.shape[1] // ttc.shape[1])
+        ttc = np.repeat(np.repeat(ttc, sy, 0), sx, 1)[:frame.shape[0], :frame.shape[1]]
 
     base = np.repeat(frame[..., None], 3, axis=2).astype(np.float64) / 255.0
     t = np.clip(ttc, lo, hi)

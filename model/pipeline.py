@@ -59,7 +59,8 @@ def vote(energies: np.ndarray, cfg: Config, weights: np.ndarray | None = None) -
 
 @dataclass
 class FrameResult:
-    """Outputs for the window whose newest input frame is ``frame``.
+    """Outputs for the window whose newest input frame is ``frame``; every map is on
+    the probe grid (``Config.stride``; the whole frame at stride 1).
 
     ``vx``, ``vy`` (px/frame), ``valid_x``, ``valid_y``; ``div`` (1/frame) and ``div_ok``;
     ``div_s`` smoothed and ``div_valid``; ``ttc`` in seconds (NaN invalid, inf receding).
@@ -173,7 +174,11 @@ class FloatModel:
         return self.flow_from_dogs(dogs, rows, cols)
 
     def from_flow(self, index, vx, vy, valid_x, valid_y) -> FrameResult:
-        div, ok = ttc.divergence(vx, vy, valid_x, valid_y)
+        """The result of whole-frame flow: sampled on the probe grid (``cfg.stride``),
+        then divergence, smoothing and TTC there."""
+        g = self.cfg.grid
+        vx, vy, valid_x, valid_y = g(vx), g(vy), g(valid_x), g(valid_y)
+        div, ok = ttc.divergence(vx, vy, valid_x, valid_y, self.cfg.stride)
         div_s, valid = ttc.smooth(div, ok, self.cfg)
         t = ttc.ttc_seconds(div_s, valid, self.cfg, self.cal)
         return FrameResult(index, vx, vy, valid_x, valid_y, div, ok, div_s, valid, t)

@@ -49,15 +49,18 @@ class Calibration:
 IDENTITY = Calibration()
 
 
-def divergence(vx, vy, valid_x, valid_y):
+def divergence(vx, vy, valid_x, valid_y, spacing: int = 1):
     """Central-difference divergence and its validity.
 
     ``div(y, x) = (vx(y, x+1) - vx(y, x-1)) / 2 + (vy(y+1, x) - vy(y-1, x)) / 2``, valid
-    only where all four flow components are valid; the one-pixel frame edge is invalid.
+    only where all four flow components are valid; the one-point frame edge is invalid.
+    On a probe grid the neighbours are ``spacing`` pixels apart, so the sum is divided
+    by ``2 * spacing``.
     """
     div = np.zeros(vx.shape)
     ok = np.zeros(vx.shape, dtype=bool)
-    div[1:-1, 1:-1] = ((vx[1:-1, 2:] - vx[1:-1, :-2]) + (vy[2:, 1:-1] - vy[:-2, 1:-1])) / 2
+    div[1:-1, 1:-1] = (((vx[1:-1, 2:] - vx[1:-1, :-2]) + (vy[2:, 1:-1] - vy[:-2, 1:-1]))
+                       / (2 * spacing))
     ok[1:-1, 1:-1] = (valid_x[1:-1, 2:] & valid_x[1:-1, :-2]
                       & valid_y[2:, 1:-1] & valid_y[:-2, 1:-1])
     div[~ok] = 0.0

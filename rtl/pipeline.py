@@ -173,6 +173,9 @@ class Pipeline(wiring.Component):
                  height: int, build: Build = BUILDS["default"]):
         if build.frame_store not in ("onchip", "ddr"):
             raise ValueError(f"frame_store must be 'onchip' or 'ddr', got {build.frame_store!r}")
+        if cfg.stride != 1:
+            raise ValueError(f"stride {cfg.stride}: the probe grid is in the float and "
+                             "fixed-point models only; the RTL computes every pixel")
         self._cfg, self._qforest, self._cal = cfg, qforest, cal
         self._width, self._height, self._build = width, height, build
         f = build.downsample
