@@ -389,7 +389,10 @@ def lint(component, *, name: str = "lint", extra_waivers: tuple[str, ...] = ()) 
 class CoreRun:
     """What :func:`run_core_exe` got back: ``tdata`` (uint64 per result beat), ``tuser``,
     ``tlast``, and the figures the testbench printed (``cycles``, ``in_sof``,
-    ``out_sof``: the cycle of each frame's first input / output transfer)."""
+    ``out_sof``: the cycle of each frame's first input / output transfer;
+    ``in_wait_max``: the longest run of cycles a pixel was offered and refused;
+    ``lat_max``: the longest time from a pixel's input transfer to its result beat's,
+    -1 for a downsampling core)."""
 
     tdata: np.ndarray
     tuser: np.ndarray

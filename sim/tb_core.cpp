@@ -14,7 +14,9 @@
 // every cycle and results taken every cycle.
 // After the last beat it runs 1000 more cycles and fails if anything else comes out.
 // Prints one line of "key=value" figures: cycles, the cycle of every input and output
-// frame start, the first output's latency.
+// frame start, in_wait_max (the longest run of cycles a pixel was offered and refused)
+// and lat_max (the longest time, in cycles, from a pixel's input transfer to its result
+// beat's; -1 when the core downsamples and the beats do not pair up).
 //
 // Built with -DTB_DDR=1 (runner.build_core_exe does so when the core has the m_axi port,
 // frame_store="ddr"), an AXI4 memory model answers m_axi (AxiMem below; with a stall
@@ -445,6 +447,13 @@ int main(int argc, char **argv) {
     flags.reserve(static_cast<size_t>(n_out));
     long cycle = 0, next = 0, extra = 0, after = -1;
     const long total = w * h * n;
+    // Waits: the longest run of cycles s_axis was offered and refused, and (one result
+    // beat per input pixel, no downsampling) the longest time from a pixel's input
+    // transfer to its result beat's output transfer.
+    const bool per_beat = n_out == total;
+    std::vector<long> in_cycle;
+    if (per_beat) in_cycle.reserve(static_cast<size_t>(total));
+    long refused = 0, in_wait_max = 0, lat_max = -1;
     const long limit = 2000 + 400 * total;
     bool offer = false;
     while (true) {
@@ -475,8 +484,15 @@ int main(int argc, char **argv) {
         bool in_x = top->s_axis___05Ftvalid && top->s_axis___05Ftready;
         bool out_x = top->m_axis___05Ftvalid && top->m_axis___05Ftready;
         if (in_x && next % (w * h) == 0) in_sof.push_back(cycle);
+        refused = (top->s_axis___05Ftvalid && !top->s_axis___05Ftready) ? refused + 1 : 0;
+        if (refused > in_wait_max) in_wait_max = refused;
+        if (in_x && per_beat) in_cycle.push_back(cycle);
         if (out_x) {
             if (static_cast<long>(data.size()) < n_out) {
+                if (per_beat && data.size() < in_cycle.size()) {
+                    const long lat = cycle - in_cycle[data.size()];
+                    if (lat > lat_max) lat_max = lat;
+                }
                 data.push_back(static_cast<uint64_t>(top->m_axis___05Ftdata));
                 uint8_t fl = (top->m_axis___05Ftuser & 1) | ((top->m_axis___05Ftlast & 1) << 1);
                 flags.push_back(fl);
@@ -517,7 +533,8 @@ int main(int argc, char **argv) {
         std::fwrite(b, 1, 9, o);
     }
     std::fclose(o);
-    std::printf("cycles=%ld extra=%ld in_sof=", after, extra);
+    std::printf("cycles=%ld extra=%ld in_wait_max=%ld lat_max=%ld in_sof=", after, extra,
+                in_wait_max, lat_max);
     for (size_t k = 0; k < in_sof.size(); ++k) std::printf("%s%ld", k ? "," : "", in_sof[k]);
     std::printf(" out_sof=");
     for (size_t k = 0; k < out_sof.size(); ++k) std::printf("%s%ld", k ? "," : "", out_sof[k]);
