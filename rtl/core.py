@@ -71,8 +71,9 @@ class Core(wiring.Component):
         Video in: ``tdata`` an 8-bit gray pixel, ``tuser[0]`` start of frame on the first
         pixel, ``tlast`` end of line.
     m_axis : Out(AxiStreamSignature(data_width=8 * out_bytes(cfg, debug)))
-        Results (:func:`out_layout`), one beat per pixel of the core's frame, raster
-        order, ``tuser[0]`` on the first, ``tlast`` at the end of each line.
+        Results (:func:`out_layout`), one beat per pixel of the core's frame (per
+        probe-grid point at ``cfg.stride`` > 1: ``Pipeline.grid_size``), raster order,
+        ``tuser[0]`` on the first, ``tlast`` at the end of each line.
     s_axil : In(AxiLiteSignature(addr_width=8))
         Control and status (the register description :func:`~.regmap.core_map`);
         unmapped addresses answer SLVERR.
@@ -186,11 +187,13 @@ class Core(wiring.Component):
                      fs.pending.eq(p.forest_pending), fs.bank.eq(p.forest_bank),
                      fs.writable.eq(p.forest_writable), fs.overrun.eq(p.forest_overrun)]
         # Interrupt causes: one cycle each (the commit at its edge).
-        out_line = Signal(range(self._height))
+        # (result lines: the probe grid's at a stride, Pipeline.grid_size)
+        lines = p.grid_size[1]
+        out_line = Signal(range(lines))
         frame_done = Signal()
         with m.If(self.m_axis.tvalid & self.m_axis.tready & self.m_axis.tlast):
-            m.d.sync += out_line.eq(Mux(out_line == self._height - 1, 0, out_line + 1))
-            m.d.comb += frame_done.eq(out_line == self._height - 1)
+            m.d.sync += out_line.eq(Mux(out_line == lines - 1, 0, out_line + 1))
+            m.d.comb += frame_done.eq(out_line == lines - 1)
         was_pending = Signal()
         m.d.sync += was_pending.eq(p.forest_pending)
         irq_set = reg["IRQ_PENDING"]

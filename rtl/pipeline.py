@@ -115,10 +115,13 @@ class Pipeline(wiring.Component):
     :class:`~.spatial_energy.SpatialEnergy`) -> :class:`~.features.Features` -> :class:`~.forest.Forest` -> border mask ->
     :class:`~.divergence.Divergence` -> :class:`~.smooth.Smooth` -> :class:`~.ttc_lut.TtcLut`.
     The border mask clears the validity of flow within ``cfg.margin`` of the frame edge
-    (:func:`tauflow.model.pipeline.inside_mask`).
+    (:func:`tauflow.model.pipeline.inside_mask`) and, at ``cfg.stride`` s > 1, passes
+    the probe grid's beats only: the divergence, smoothing and table then work on
+    frames of ``grid_size`` (every stage before them still computes every pixel; the
+    spatial stage does not yet skip the work off the grid).
 
     Result ``k`` of frame ``n`` is the model's result (``FixedModel.run``) for the window
-    of frames ``n - nt + 1 .. n`` at pixel ``k``.  Frames ``0 .. nt - 2`` after reset have
+    of frames ``n - nt + 1 .. n`` at pixel (grid point) ``k``.  Frames ``0 .. nt - 2`` after reset have
     no whole window: their results are ``INVALID`` with ``valid`` low.  So are the
     results of every frame whose window holds a malformed input frame: when the framer
     finds input frame ``n`` malformed, every result that leaves from the next cycle on
@@ -173,9 +176,6 @@ class Pipeline(wiring.Component):
                  height: int, build: Build = BUILDS["default"]):
         if build.frame_store not in ("onchip", "ddr"):
             raise ValueError(f"frame_store must be 'onchip' or 'ddr', got {build.frame_store!r}")
-        if cfg.stride != 1:
-            raise ValueError(f"stride {cfg.stride}: the probe grid is in the float and "
-                             "fixed-point models only; the RTL computes every pixel")
         self._cfg, self._qforest, self._cal = cfg, qforest, cal
         self._width, self._height, self._build = width, height, build
         f = build.downsample
@@ -208,6 +208,13 @@ class Pipeline(wiring.Component):
         """Input frame size: the core's times the downsampling factor."""
         f = self._build.downsample
         return self._width * f, self._height * f
+
+    @property
+    def grid_size(self) -> tuple[int, int]:
+        """Result frame size ``(width, height)``: the core's frame, or its probe grid
+        (``ceil(width / s)`` x ``ceil(height / s)`` at ``cfg.stride`` s)."""
+        s = self._cfg.stride
+        return -(-self._width // s), -(-self._height // s)
 
     @staticmethod
     def threshold_bits(cfg: Config) -> int:
@@ -246,8 +253,9 @@ class Pipeline(wiring.Component):
         m.submodules.features = ft = Features(cfg=cfg, cycles=b.feature_cycles)
         m.submodules.forest = fo = Forest(cfg, self._qforest, walkers=b.walkers, lanes=b.lanes,
                                           banks=b.forest_banks)
-        m.submodules.divergence = dv = Divergence(cfg=cfg, width=w, height=h)
-        m.submodules.smooth = sm = Smooth(cfg=cfg, width=w, height=h)
+        gw, gh = self.grid_size
+        m.submodules.divergence = dv = Divergence(cfg=cfg, width=gw, height=gh)
+        m.submodules.smooth = sm = Smooth(cfg=cfg, width=gw, height=gh)
         m.submodules.lut = lut = TtcLut(cfg=cfg, cal=self._cal)
 
         wiring.connect(m, wiring.flipped(self.i), framer.i)
@@ -293,7 +301,7 @@ class Pipeline(wiring.Component):
         # Debug: the flow waits in a FIFO for its pixel's result (fork here, join below).
         if b.debug:
             m.submodules.flow_fifo = ffifo = queue(2 * cfg.fx.flow.width,
-                                                      self.flow_fifo_depth(cfg, w))
+                                                      self.flow_fifo_depth(cfg, gw))
             m.d.comb += [dv.i.valid.eq(flow.valid & ffifo.w_rdy),
                          ffifo.w_en.eq(flow.valid & dv.i.ready),
                          ffifo.w_data.eq(Cat(flow.payload.vx, flow.payload.vy)),

@@ -85,8 +85,10 @@ def expected_results(cfg, forest, frames: np.ndarray,
                      debug: bool) -> tuple[dict, FixedModel]:
     """Per-beat results the core must give for ``frames`` (core-size frames), and the
     model: ``ttc``, ``valid`` (and with ``debug`` ``vx``, ``vy``, ``div_s``) per beat,
-    ``known``: the beats from the first whole window on."""
+    ``known``: the beats from the first whole window on.  At ``cfg.stride`` s the
+    results are the probe grid's: ``ceil(h / s) x ceil(w / s)`` a frame."""
     n, h, w = frames.shape
+    h, w = -(-h // cfg.stride), -(-w // cfg.stride)
     inv = fixed.INVALID(cfg)
     ttc = np.full((n, h, w), inv, np.int64)
     cols = {}

@@ -541,3 +541,23 @@ def test_core_forest_rewritten_while_streaming():
     fs = res["driver"]["forest_status"]
     assert (fs["pending"], fs["bank"], fs["overrun"]) == (0, 1, 0)
     assert [c for _, c in res["irq_events"]] == [["forest_committed"]]
+
+
+def test_core_probe_grid_verilator_testbench():
+    """The core at stride 2 (``Config.stride``) in the Verilator-only testbench, DDR
+    frame store, random stalls on every port: one result beat per probe-grid point
+    (28x22 for 56x44 camera pixels), framed on the grid, bit for bit the model's."""
+    cfg, forest = small_forest()
+    cfg = cfg.replace(stride=2)
+    build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
+    h, w = 44, 56
+    frames = frames_of("looming", cfg, cfg.nt + 2, h, w)
+    exe = core_exe(cfg, forest, build, w, h, "core-exe-small-quick-ddr-s2")
+    n = len(frames)
+    res = runner.run_core_exe(exe, frames, n * 22 * 28, seed=5, run_name="s5")
+    want, _ = expected_results(cfg, forest, frames, True)
+    assert want["valid"].any()
+    check(cfg, build, {"beats": [f"{int(v):x}" for v in res.tdata],
+                       "tuser": res.tuser.astype(int).tolist(),
+                       "tlast": res.tlast.astype(int).tolist()}, want, (22, 28), n)
+    assert len(res.figures["out_sof"]) == n

@@ -36,14 +36,16 @@ def run_pipeline(cfg, forest, frames, build, *, stall="none", seed=1, name=None)
     model = FixedModel(cfg, forest)
     dut = Pipeline(cfg=cfg, qforest=model.qforest, cal=model.cal, width=w, height=h,
                    build=build)
+    gw, gh = dut.grid_size
     core_frames = fixed.downsample(frames, f)
     want, _ = expected_results(cfg, forest, core_frames, build.debug)
+    s = f"-s{cfg.stride}" if cfg.stride > 1 else ""
     res = runner.run_stream(
-        dut, name=name or f"pipeline-{cfg.name}-{build.name}-{w}x{h}-d{int(build.debug)}-f{f}",
+        dut, name=name or f"pipeline-{cfg.name}-{build.name}-{w}x{h}-d{int(build.debug)}-f{f}{s}",
         layout_in=pixel_layout(cfg), layout_out=result_layout(cfg, build.debug),
-        inputs=pixel_columns(frames), n_out=n * h * w, stall_in=stall, stall_out=stall,
+        inputs=pixel_columns(frames), n_out=n * gh * gw, stall_in=stall, stall_out=stall,
         seed=seed, scale=4, const={"threshold": fixed.energy_threshold_code(cfg)})
-    return res, want, (h, w)
+    return res, want, (gh, gw)
 
 
 def check(res, want, shape):
@@ -115,6 +117,21 @@ def test_pipeline_downsample():
     check(res, want, shape)
 
 
+def test_pipeline_probe_grid():
+    """Stride 2 (``Config.stride``) on a 57x45 frame: the results are the probe grid's,
+    29x23 a frame (the last grid column is 56), divergence, smoothing and table on the
+    grid, bit for bit the fixed-point model's, under random stalls."""
+    cfg, forest = small_forest()
+    cfg = cfg.replace(stride=2)
+    frames = frames_of("looming", cfg, cfg.nt + 2, 45, 57)
+    res, want, shape = run_pipeline(cfg, forest, frames, QUICK.replace(debug=True),
+                                    stall="random", seed=6)
+    assert shape == (23, 29)
+    check(res, want, shape)
+    valid = want["valid"].astype(bool)
+    assert valid.any() and (~valid[want["known"]]).any()
+
+
 def test_pipeline_throughput():
     """Steady-state cycles per pixel equal the slowest stage's, and the first result's
     latency, measured without stalls (printed for the record)."""
@@ -129,13 +146,15 @@ def test_pipeline_throughput():
           f"{res.cycles_out[0] - res.cycles_in[0]} cycles")
 
 
-@pytest.mark.parametrize("build", ["default", "quick"])
-def test_pipeline_lint(build):
+@pytest.mark.parametrize("build,stride", [("default", 1), ("quick", 1), ("quick", 2)])
+def test_pipeline_lint(build, stride):
     cfg, forest = small_forest()
+    cfg = cfg.replace(stride=stride)
     model = FixedModel(cfg, forest)
     b = BUILDS.get(build, QUICK).replace(debug=True)
-    runner.lint(Pipeline(cfg=cfg, qforest=model.qforest, cal=model.cal, width=40, height=32,
-                         build=b), name=f"pipeline-{build}")
+    w, h = (41, 31) if stride > 1 else (40, 32)     # odd: a grid line ends before the frame's
+    runner.lint(Pipeline(cfg=cfg, qforest=model.qforest, cal=model.cal, width=w, height=h,
+                         build=b), name=f"pipeline-{build}-s{stride}")
 
 
 def test_pipeline_bad_sizes():

@@ -1,5 +1,6 @@
 """The probe grid (``Config.stride``): flow, divergence, smoothing and TTC at every s-th
-pixel of every s-th row, in the float and the fixed-point model; the RTL refuses it."""
+pixel of every s-th row, in the float and the fixed-point model (the RTL's:
+``tests/test_rtl_pipeline.py::test_pipeline_probe_grid``)."""
 
 import subprocess
 import sys
@@ -104,16 +105,6 @@ def test_ops_per_camera_pixel_fall_on_the_grid():
     assert g[keys[2]][0] == u[keys[2]][0] / 2                           # first spatial pass
     assert g[keys[3]][0] == u[keys[3]][0] / 4                           # Gabor pass
     assert 3 < one["used_total"][0] / two["grid_total"][0] < 4
-
-
-def test_rtl_refuses_a_stride():
-    from tauflow.model.nodemem import QuantForest
-    from tauflow.rtl.pipeline import Pipeline
-
-    cfg, forest = small_forest()
-    cfg2 = cfg.replace(stride=2)
-    with pytest.raises(ValueError, match="RTL computes every pixel"):
-        Pipeline(cfg=cfg2, qforest=QuantForest.from_forest(forest, cfg2), width=40, height=32)
 
 
 def test_cli_rejects_a_bad_stride_in_one_line():
