@@ -66,7 +66,8 @@ class FoldedFilter(wiring.Component):
     zero outside, over a memory window walked one element a cycle.
 
     **Window.**  Along ``x`` a memory of ``ns`` elements, along ``y`` of ``ns`` lines
-    (``ns * width`` elements), both one write and one read port (read latency 1), each
+    (``ns * width`` elements), both one write and one read port (read latency 1, the
+    read data registered once more before use), each
     element the ``n_sig`` codes of a pixel.  The input side writes element after element
     (slot ``g mod ns`` for the ``g``-th line or frame row written since reset); the output
     side reads, for output ``a`` (its position along the axis), the elements ``a``,
@@ -81,9 +82,9 @@ class FoldedFilter(wiring.Component):
 
     **Arithmetic.**  Each read element goes to a pre-adder per signal that forms the
     centre, the pair sums ``x[a - k] + x[a + k]`` and (Gabor) the pair differences
-    ``x[a - k] - x[a + k]``, one a cycle, then a registered multiplier by the
-    coefficient of that step and an accumulator (DSP48E1 order: pre-adder, product,
-    accumulate, each registered).  Gauss (``kind="gauss"``): coefficient ``g[r + k]``,
+    ``x[a - k] - x[a + k]``, one a cycle, then a multiplier by the coefficient of that
+    step with registered operands, a registered product and the product registered
+    again (a DSP48E1's A/B, M and P registers: fully pipelined), and an accumulator.  Gauss (``kind="gauss"``): coefficient ``g[r + k]``,
     one multiplier per signal; the sums round by ``shifts["spatial_mid"]`` and saturate
     to ``cfg.fx.spatial_mid``, one output beat of ``n_sig`` codes.  Gabor
     (``kind="gabor"``): per signal and spatial frequency one multiplier and two
@@ -300,15 +301,16 @@ class FoldedFilter(wiring.Component):
         with dp.If(o_last):
             dp.d.sync += [meta[0].eq(c_sof), meta[1].eq(c_eol)]
 
-        # --- S1: the element arrives; pre-adders ---------------------------------------
-        v1 = delay(dp, reading, 1, name="v1")
-        kind1 = delay(dp, kind, 1, name="kind1")
-        k1 = delay(dp, k + Mux(kind == _L, 1, 0), 1, name="k1")   # the pair of the read
-        in1 = delay(dp, inside, 1, name="in1")
+        # --- S1: the element arrives (the block RAM's read data registered once more in
+        # fabric, so no logic follows the RAM's output directly); pre-adders -----------
+        v1 = delay(dp, reading, 2, name="v1")
+        kind1 = delay(dp, kind, 2, name="kind1")
+        k1 = delay(dp, k + Mux(kind == _L, 1, 0), 2, name="k1")   # the pair of the read
+        in1 = delay(dp, inside, 2, name="in1")
 
         x = [Signal(code, name=f"x{q}") for q in range(nsig)]
         for q in range(nsig):
-            m.d.comb += x[q].eq(Mux(in1, rd.data[q], 0))
+            m.d.comb += x[q].eq(Mux(in1, delay(dp, rd.data[q], 1, name=f"rq{q}"), 0))
         opnd = signed(code.width + 1)
         op2 = Signal(2, name="op2")
         k2 = Signal(range(r + 1), name="k2")
@@ -361,20 +363,23 @@ class FoldedFilter(wiring.Component):
                           2 * sum(abs(v) for v in cd[1:])) for cs, cd in banks)
         acc_shape = signed(bits_for(-bound, bound))
 
-        # --- S2: products; S3: accumulate; S4: done ------------------------------------
-        op3 = delay(dp, op2, 1, name="op3")
-        k3 = delay(dp, k2, 1, name="k3")
+        # --- S2: products (MREG); S3: products registered again (PREG); S4: accumulate;
+        # S5: done.  The second product register is the DSP48E1's P register: with it
+        # every multiplier is fully pipelined (inputs, M and P), and the accumulators
+        # (two per Gabor product, reloaded at each window's centre) stay in fabric.
+        op4 = delay(dp, op2, 2, name="op4")
+        k4 = delay(dp, k2, 2, name="k4")
         last_op = _SUM if self._kind == "gauss" else _DIF
         meta4 = meta
         accs = {}
         if share:
             # Signal 2p + 1 one cycle behind signal 2p, on their shared multiplier.
             op2d = delay(dp, op2, 1, name="op2d")
-            op3d = delay(dp, op2d, 1, name="op3d")
-            k3d = delay(dp, k2, 2, name="k3d")
+            op4d = delay(dp, op2d, 2, name="op4d")
+            k4d = delay(dp, k2, 3, name="k4d")
             coefd = delay(dp, coef2[0], 1, name="coef2d")
             act2 = (op2 == _CENTRE) | (op2 == _SUM)
-            done4 = delay(dp, (op3d == _SUM) & (k3d == r), 1, name="done4")
+            done4 = delay(dp, (op4d == _SUM) & (k4d == r), 1, name="done5")
             for q in range(0, nsig, 2):
                 pair = q + 1 < nsig
                 p3 = Signal(acc_shape, name=f"p{q}_0")
@@ -383,25 +388,27 @@ class FoldedFilter(wiring.Component):
                     dp.d.sync += p3.eq(Mux(act2, opnd2[q], o2d) * Mux(act2, coef2[0], coefd))
                 else:
                     dp.d.sync += p3.eq(opnd2[q] * coef2[0])
-                for qq, o in ((q, op3), (q + 1, op3d))[:2 if pair else 1]:
+                p4 = delay(dp, p3, 1, name=f"pp{q}_0")
+                for qq, o in ((q, op4), (q + 1, op4d))[:2 if pair else 1]:
                     a_s = Signal(acc_shape, name=f"acc{qq}_0")
                     with dp.If((o == _CENTRE) | (o == _SUM)):
-                        dp.d.sync += a_s.eq(Mux(o == _CENTRE, 0, a_s) + p3)
+                        dp.d.sync += a_s.eq(Mux(o == _CENTRE, 0, a_s) + p4)
                     accs[qq, 0] = (a_s, None)
         else:
-            done4 = delay(dp, (op3 == last_op) & (k3 == r), 1, name="done4")
+            done4 = delay(dp, (op4 == last_op) & (k4 == r), 1, name="done5")
         for q in range(nsig) if not share else ():
             for bi in range(len(banks)):
                 p3 = Signal(acc_shape, name=f"p{q}_{bi}")
                 dp.d.sync += p3.eq(opnd2[q] * coef2[bi])
+                p4 = delay(dp, p3, 1, name=f"pp{q}_{bi}")
                 a_s = Signal(acc_shape, name=f"acc{q}_{bi}")
-                with dp.If((op3 == _CENTRE) | (op3 == _SUM)):
-                    dp.d.sync += a_s.eq(Mux(op3 == _CENTRE, 0, a_s) + p3)
+                with dp.If((op4 == _CENTRE) | (op4 == _SUM)):
+                    dp.d.sync += a_s.eq(Mux(op4 == _CENTRE, 0, a_s) + p4)
                 a_d = None
                 if self._kind == "gabor":
                     a_d = Signal(acc_shape, name=f"dacc{q}_{bi}")
-                    with dp.If(op3 == _DIF):
-                        dp.d.sync += a_d.eq(Mux(k3 == 1, 0, a_d) + p3)
+                    with dp.If(op4 == _DIF):
+                        dp.d.sync += a_d.eq(Mux(k4 == 1, 0, a_d) + p4)
                 accs[q, bi] = (a_s, a_d)
 
         if self._kind == "gauss":

@@ -177,6 +177,32 @@ def test_dsp_and_bram_registers(tmp_path):
                                      "fabric_reg": 1, "unregistered": 1}
 
 
+@pytest.mark.parametrize("kind,axis,share", [("gabor", "y", False), ("gauss", "y", False),
+                                             ("gauss", "y", True)])
+def test_folded_filter_registers(tmp_path, kind, axis, share):
+    """The spatial stage's folded filters (small configuration), synthesised: every
+    filter multiplier is fully pipelined (operands, M and P registers; the shared Gauss's
+    is fed through its operand multiplexer, so its A/B registers stay in fabric), except
+    the Gabor energy squarers (one per combiner lane, no P register); every block RAM
+    read is registered before any logic."""
+    from tauflow.model.config import small_config
+    from tauflow.rtl.folded import FoldedFilter, combine_plan
+    from tauflow.rtl.layouts import shape_of
+    cfg = small_config()
+    code = shape_of(cfg.fx.spatial_mid if kind == "gabor" else cfg.fx.temporal)
+    f = FoldedFilter(cfg=cfg, axis=axis, kind=kind, code=code, width=16, height=8,
+                     share=share)
+    res = synthesis.synthesize(rtlil.convert(f, name="top", emit_src=False), top="top",
+                               name=f"folded-{kind}", cache=tmp_path,
+                               script=synthesis.SCRIPT_NARROW_MUX)
+    d, b = res["timing"]["dsp"], res["timing"]["bram"]
+    squarers = combine_plan(cfg, f.period)[0] if kind == "gabor" else 0
+    assert d["count"] > squarers
+    assert d["preg"] == d["mreg"] - squarers == d["count"] - squarers
+    assert d["fully_pipelined"] == d["count"] - squarers - (1 if share else 0)
+    assert b["unregistered"] == 0 and b["do_reg"] + b["fabric_reg"] == b["ports_used"]
+
+
 def test_merge():
     a = {"levels": {"histogram": {"0": 2, "3": 1}, "max": 3, "lut_max": 3, "ports_max": 1},
          "dsp": {"count": 1, "mreg": 1, "configs": {"A1 B1 M1 P1": 1}},
