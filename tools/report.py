@@ -229,7 +229,7 @@ def build_entry(cfg, forest, build, *, out: Path, route: str = DEFAULT_ROUTE,
     res = syn["resources"]
     z = utilisation(res, "XC7Z045")
     schedule = max(stage_cycles(cfg, b, w, h).values())
-    entry = {"name": name, "width": w, "height": h, "stride": 1,
+    entry = {"name": name, "width": w, "height": h, "stride": cfg.stride,
              "clock_mhz": b.clock_mhz, "target_fps": b.target.fps, "budget": b.budget,
              "frame_store": b.frame_store, "schedule_cycles_per_pixel": schedule,
              "lut": res["LUT"], "ff": res["FF"], "dsp": res["DSP48E1"],
