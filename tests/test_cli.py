@@ -98,6 +98,15 @@ def test_flow_and_ttc_outputs(tmp_path):
     # the heat map, a colour bar at its right and the global TTC under it
     ov = np.asarray(Image.open(pngs[0]))
     assert ov.shape[0] > 96 and ov.shape[1] > 104 and ov.shape[2] == 3
+    # On the probe grid: half the rows and columns; the overlay still the camera frame's.
+    r = run("ttc", d, "--out", tmp_path / "ttc2.npz", "--stride", "2",
+            "--overlay", tmp_path / "ov2")
+    assert r.returncode == 0, r.stderr
+    with np.load(tmp_path / "ttc2.npz") as z:
+        assert z["ttc"].shape == (2, 48, 52)
+        assert np.isnan(z["ttc"][~z["valid"]]).all()
+    ov2 = np.asarray(Image.open(sorted((tmp_path / "ov2").glob("*.png"))[0]))
+    assert ov2.shape == ov.shape
 
 
 def test_overlay_colour_bar_and_global_ttc():
@@ -209,16 +218,3 @@ def test_fixed_commands(tmp_path):
     assert len(list((tmp_path / "img").glob("tree_*.hex"))) == DEFAULT.n_trees
     _one_line_error(run("fixed", "sweep", "--only", "no such variant"))
 
-
-def test_ttc_on_the_probe_grid(tmp_path):
-    n = DEFAULT.nt
-    d = _frames(tmp_path / "ok", n, size=(96, 104))
-    r = run("ttc", d, "--out", tmp_path / "ttc.npz", "--stride", "2",
-            "--overlay", tmp_path / "ov")
-    assert r.returncode == 0, r.stderr
-    with np.load(tmp_path / "ttc.npz") as z:
-        assert z["ttc"].shape == (1, 48, 52)
-        assert np.isnan(z["ttc"][~z["valid"]]).all()
-    # The overlay is of the camera frame: as tall and wide as at stride 1.
-    ov = np.asarray(Image.open(sorted((tmp_path / "ov").glob("*.png"))[0]))
-    assert ov.shape[0] > 96 and ov.shape[1] > 104
