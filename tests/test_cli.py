@@ -87,26 +87,22 @@ def test_flow_and_ttc_outputs(tmp_path):
         v = z["valid"][0]
         assert v.any() and not v[: DEFAULT.margin].any()
         assert abs(np.median(z["vx"][0][v]) + 1.0) < 0.3
-    r = run("ttc", d, "--out", tmp_path / "ttc.npz", "--fps", "25",
-            "--overlay", tmp_path / "ov")
-    assert r.returncode == 0, r.stderr
-    with np.load(tmp_path / "ttc.npz") as z:
-        assert z["ttc"].shape == (2, 96, 104)
-        assert np.isnan(z["ttc"][~z["valid"]]).all()
-    pngs = sorted((tmp_path / "ov").glob("*.png"))
-    assert len(pngs) == 2
-    # the heat map, a colour bar at its right and the global TTC under it
-    ov = np.asarray(Image.open(pngs[0]))
-    assert ov.shape[0] > 96 and ov.shape[1] > 104 and ov.shape[2] == 3
-    # On the probe grid: half the rows and columns; the overlay still the camera frame's.
-    r = run("ttc", d, "--out", tmp_path / "ttc2.npz", "--stride", "2",
-            "--overlay", tmp_path / "ov2")
-    assert r.returncode == 0, r.stderr
-    with np.load(tmp_path / "ttc2.npz") as z:
-        assert z["ttc"].shape == (2, 48, 52)
-        assert np.isnan(z["ttc"][~z["valid"]]).all()
-    ov2 = np.asarray(Image.open(sorted((tmp_path / "ov2").glob("*.png"))[0]))
-    assert ov2.shape == ov.shape
+    # Then on the probe grid: half the rows and columns, the overlay the camera frame's.
+    shapes = []
+    for stride, (gh, gw) in ((1, (96, 104)), (2, (48, 52))):
+        r = run("ttc", d, "--out", tmp_path / f"ttc{stride}.npz", "--fps", "25",
+                "--stride", str(stride), "--overlay", tmp_path / f"ov{stride}")
+        assert r.returncode == 0, r.stderr
+        with np.load(tmp_path / f"ttc{stride}.npz") as z:
+            assert z["ttc"].shape == (2, gh, gw)
+            assert np.isnan(z["ttc"][~z["valid"]]).all()
+        pngs = sorted((tmp_path / f"ov{stride}").glob("*.png"))
+        assert len(pngs) == 2
+        # the heat map, a colour bar at its right and the global TTC under it
+        ov = np.asarray(Image.open(pngs[0]))
+        assert ov.shape[0] > 96 and ov.shape[1] > 104 and ov.shape[2] == 3
+        shapes.append(ov.shape)
+    assert shapes[0] == shapes[1]
 
 
 def test_overlay_colour_bar_and_global_ttc():
