@@ -114,7 +114,8 @@ class DdrHistory(wiring.Component):
         with ``rresp`` other than OKAY or with ``rlast`` not on the burst's last beat,
         or a write response with ``bresp`` other than OKAY (errors in the same cycle
         share one).  Not sticky: whoever reports it keeps it (the core's
-        ``STATUS.bus_error``, write 1 to clear).  The stream goes on regardless (with
+        ``STATUS.bus_error``, write 1 to clear; the pipeline's frame validity, which
+        marks the results it may reach INVALID).  The stream goes on regardless (with
         whatever data came back: a read's words go into its chunk's windows only; a
         write's words are read back, as the memory kept them, by the next ``nt - 1``
         frames).

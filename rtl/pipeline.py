@@ -125,7 +125,10 @@ class Pipeline(wiring.Component):
     no whole window: their results are ``INVALID`` with ``valid`` low.  So are the
     results of every frame whose window holds a malformed input frame: when the framer
     finds input frame ``n`` malformed, every result that leaves from the next cycle on
-    is invalid until output frame ``n + nt - 1`` has ended.  (The pipeline is causal, so
+    is invalid until output frame ``n + nt - 1`` has ended.  An error response of the
+    DDR frame store (``m_axi``) counts alike, ``n`` the newest input frame begun: a
+    faulty read word reaches only the frame being filtered, a failed write the next
+    ``nt - 1`` frames, all at most ``n + nt - 1``.  (The pipeline is causal, so
     results that left earlier never saw the malformed pixels.)
 
     Cycles per pixel: the slowest stage's (``Build``); see ``make stages``.
@@ -332,8 +335,11 @@ class Pipeline(wiring.Component):
         else:
             join = lut.o.valid
             m.d.comb += lut.o.ready.eq(free)
+        # A bus error of the frame store counts as a malformation of the newest frame: its
+        # faulty words reach at most the frames up to that frame's + nt - 1.
+        bus_error = hist.error if ext else 0
         m.d.comb += [fv.frame_start.eq(framer.frame_start),
-                     fv.error.eq(framer.error.as_value() != 0),
+                     fv.error.eq((framer.error.as_value() != 0) | bus_error),
                      fv.sof.eq(res.sof), fv.take.eq(free & join)]
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += self.o.valid.eq(0)

@@ -136,15 +136,17 @@ def test_core_frame_store_bus_error(op, enabled, resp):
     IRQ_PENDING.bus_error is set by each error; ``irq`` rises after each error when the
     cause is enabled (and falls when the handler clears it), stays low while it is
     disabled and rises once it is enabled; every frame still gives its result frame,
-    framed as ever; the results of every frame that reads no faulty word
-    (rtl/ddr_history.py: a read's words go into its own chunk's windows, a failed
-    write's are read back by the next nt - 1 frames) are the model's, so the core
-    streams on exactly once the faulty words are out of its window."""
+    framed as ever; every result is the model's or INVALID; the results that leave after
+    an error until output frame ``n + nt - 1`` (``n`` the newest input frame begun; a
+    read's words go into its own chunk's windows, a failed write's are read back by the
+    next nt - 1 frames, rtl/ddr_history.py) are INVALID; and every later frame is the
+    model's again, valid results included: the core streams on exactly once the faulty
+    words are out of its window."""
     from tauflow.rtl.ddr_history import DdrHistory
     from tauflow.sim.faults import Fault
     cfg, forest = small_forest()
     h, w = 32, 40
-    frames = frames_of("looming", cfg, cfg.nt + 2, h, w)
+    frames = frames_of("looming", cfg, 2 * cfg.nt + 2, h, w)
     n = len(frames)
     build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
     dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
@@ -175,12 +177,24 @@ def test_core_frame_store_bus_error(op, enabled, resp):
     k = np.arange(n * h * w)
     assert res["tuser"] == (k % (h * w) == 0).astype(int).tolist()
     assert res["tlast"] == (k % w == w - 1).astype(int).tolist()
+    invalid = fixed.INVALID(cfg)
+    codes = np.array([int(v) & 0xFF for v in got])
+    assert ((codes == invalid) | (got == exp)).all(), "a result neither the model's nor INVALID"
+    # Whole result lines that left after an error, of a frame up to the error's newest
+    # input frame (at most its result frame + 1, the DoG's lag) + nt - 1: INVALID.
+    ends = np.array(res["line_cycles"])
+    for x in hits:
+        after = np.flatnonzero(np.r_[0, ends[:-1]] > x["cycle"] + 2)
+        frame_of_hit = int(np.searchsorted(ends, x["cycle"])) // h
+        lines = after[after // h <= frame_of_hit + cfg.nt - 1]
+        assert lines.size and all((codes.reshape(-1, w)[y] == invalid).all() for y in lines)
     got, exp = got.reshape(n, h * w), exp.reshape(n, h * w)
-    exact = [j for j in range(n) if j not in affected]
+    last = max(fault_frames) + cfg.nt        # the newest frame begun is at most one ahead
+    exact = [j for j in range(n) if j not in affected and (j < min(fault_frames) or j > last)]
     for j in exact:
         assert np.array_equal(got[j], exp[j]), f"frame {j} reads no faulty word but differs"
-    assert max(exact) > max(affected), "no frame after the faulty words left the window"
-    assert any((exp[j] & 0xFF != fixed.INVALID(cfg)).any() for j in exact if j > max(affected))
+    assert max(exact) > last, "no frame after the faulty words left the window"
+    assert any((exp[j] & 0xFF != invalid).any() for j in exact if j > last)
     record_beats(len(exact) * h * w)
     drv = res["driver"]
     assert drv["counters"] == {"frames_in": n, "frames_out": n, "malformed": 0}
