@@ -89,6 +89,6 @@ def test_soak_1000_frames():
 #: Stated bounds for this build under ``random:p=0.25`` on every port (README,
 #: robustness; checked by this simulation, not proven): a pixel's result leaves within
 #: 1.25 times the unstalled pixel-to-result time, and the input is never refused for
-#: more than 2,000 cycles (measured 2026-12-18: 1.016 times, and 1,303 cycles).
+#: more than 2,000 cycles (measured 2026-12-18: 1.021 times, and 1,303 cycles).
 LATENCY_BOUND = 1.25
 REFUSAL_BOUND = 2000
