@@ -27,13 +27,11 @@ def _config(args) -> Config:
 
 
 def _stride_arg(text: str) -> int:
+    """``--stride``: an integer the configuration accepts (its rule: a power of two)."""
     try:
-        v = int(text)
+        return DEFAULT.replace(stride=int(text)).stride
     except ValueError:
-        v = 0
-    if v < 1 or v & (v - 1):
-        raise argparse.ArgumentTypeError(f"a power of two (1, 2, 4, ...), got {text!r}")
-    return v
+        raise argparse.ArgumentTypeError(f"a power of two (1, 2, 4, ...), got {text!r}") from None
 
 
 def _strided(args, cfg: Config) -> Config:

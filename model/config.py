@@ -345,6 +345,12 @@ class Config:
             return self.smooth_size
         return self.ns if self.stride == 1 else (self.ns // self.stride) | 1
 
+    def grid_shape(self, height: int, width: int) -> tuple[int, int]:
+        """``(rows, columns)`` of the probe grid of a ``height x width`` frame:
+        ``ceil(height / s), ceil(width / s)``."""
+        s = self.stride
+        return -(-height // s), -(-width // s)
+
     def grid(self, a: np.ndarray) -> np.ndarray:
         """The probe-grid samples (rows and columns 0, s, 2s, ...) of the last two axes of
         ``a``: ``a`` itself at stride 1."""

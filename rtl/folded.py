@@ -84,9 +84,10 @@ class FoldedFilter(wiring.Component):
     centre, the pair sums ``x[a - k] + x[a + k]`` and (Gabor) the pair differences
     ``x[a - k] - x[a + k]``, one a cycle, then a multiplier by the coefficient of that
     step with registered operands, a registered product and the product registered
-    again (a DSP48E1's A/B, M and P registers: fully pipelined), and an accumulator.  Gauss (``kind="gauss"``): coefficient ``g[r + k]``,
-    one multiplier per signal; the sums round by ``shifts["spatial_mid"]`` and saturate
-    to ``cfg.fx.spatial_mid``, one output beat of ``n_sig`` codes.  Gabor
+    again (a DSP48E1's A/B, M and P registers: fully pipelined), and an accumulator.
+    Gauss (``kind="gauss"``): coefficient ``g[r + k]``, one multiplier per signal; the
+    sums round by ``shifts["spatial_mid"]`` and saturate to ``cfg.fx.spatial_mid``, one
+    output beat of ``n_sig`` codes.  Gabor
     (``kind="gabor"``): per signal and spatial frequency one multiplier and two
     accumulators (pair sums by the real taps, differences by the imaginary ones); then
     :func:`combine_plan` lanes form the energies of each ``(fT, fS)`` group (the four
@@ -379,7 +380,7 @@ class FoldedFilter(wiring.Component):
             k4d = delay(dp, k2, 3, name="k4d")
             coefd = delay(dp, coef2[0], 1, name="coef2d")
             act2 = (op2 == _CENTRE) | (op2 == _SUM)
-            done4 = delay(dp, (op4d == _SUM) & (k4d == r), 1, name="done5")
+            done5 = delay(dp, (op4d == _SUM) & (k4d == r), 1, name="done5")
             for q in range(0, nsig, 2):
                 pair = q + 1 < nsig
                 p3 = Signal(acc_shape, name=f"p{q}_0")
@@ -395,7 +396,7 @@ class FoldedFilter(wiring.Component):
                         dp.d.sync += a_s.eq(Mux(o == _CENTRE, 0, a_s) + p4)
                     accs[qq, 0] = (a_s, None)
         else:
-            done4 = delay(dp, (op4 == last_op) & (k4 == r), 1, name="done5")
+            done5 = delay(dp, (op4 == last_op) & (k4 == r), 1, name="done5")
         for q in range(nsig) if not share else ():
             for bi in range(len(banks)):
                 p3 = Signal(acc_shape, name=f"p{q}_{bi}")
@@ -413,14 +414,14 @@ class FoldedFilter(wiring.Component):
 
         if self._kind == "gauss":
             sh = fixed.shifts(cfg)["spatial_mid"]
-            dp.d.sync += self.o.valid.eq(done4)
-            with dp.If(done4):
+            dp.d.sync += self.o.valid.eq(done5)
+            with dp.If(done5):
                 dp.d.sync += [self.o.payload.sof.eq(meta4[0]), self.o.payload.eol.eq(meta4[1])]
                 for q in range(nsig):
                     dp.d.sync += self.o.payload.data[q].eq(
                         saturate(round_shift(accs[q, 0][0], sh), fx.spatial_mid))
         else:
-            self._energies(m, dp, accs, done4, meta4, acc_shape)
+            self._energies(m, dp, accs, done5, meta4, acc_shape)
 
         m.submodules.datapath = EnableInserter(en)(dp)
         return m

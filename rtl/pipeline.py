@@ -216,8 +216,8 @@ class Pipeline(wiring.Component):
     def grid_size(self) -> tuple[int, int]:
         """Result frame size ``(width, height)``: the core's frame, or its probe grid
         (``ceil(width / s)`` x ``ceil(height / s)`` at ``cfg.stride`` s)."""
-        s = self._cfg.stride
-        return -(-self._width // s), -(-self._height // s)
+        gh, gw = self._cfg.grid_shape(self._height, self._width)
+        return gw, gh
 
     @staticmethod
     def threshold_bits(cfg: Config) -> int:

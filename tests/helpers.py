@@ -88,7 +88,7 @@ def expected_results(cfg, forest, frames: np.ndarray,
     ``known``: the beats from the first whole window on.  At ``cfg.stride`` s the
     results are the probe grid's: ``ceil(h / s) x ceil(w / s)`` a frame."""
     n, h, w = frames.shape
-    h, w = -(-h // cfg.stride), -(-w // cfg.stride)
+    h, w = cfg.grid_shape(h, w)
     inv = fixed.INVALID(cfg)
     ttc = np.full((n, h, w), inv, np.int64)
     cols = {}
