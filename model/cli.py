@@ -140,6 +140,8 @@ def cmd_eval(args) -> int:
 #: Each variant changes one choice of the default configuration.
 ABLATIONS = {
     "default": {},
+    "random forest (the paper's kind; the default until 2026-12-18)": {
+        "forest_kind": "random", "min_samples_leaf": 5, "max_features": 1.0 / 3.0},
     "raw energies (paper)": {"feature": "raw"},
     "no opponent features": {"opponent": False},
     "square speed distribution (paper)": {"train_speeds": "square"},

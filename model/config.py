@@ -132,9 +132,13 @@ class Formats:
     #: saturates.  The raw-energy feature (``feature="raw"``) saturates there; the
     #: paper's 24 bits (:data:`PAPER`) hold more of its range.
     feature_bits: int = 13
-    #: Leaf value and flow, pixels/frame: sQ4.5, 10 bits (the paper's leaf is 12; the
-    #: width sweep found 10 within its 2% test: MAE -0.1%, TTC RMS -2.7% vs float).
-    leaf: Fmt = Fmt(10, 5)
+    #: Leaf value, pixels/frame: sQ6.5, 12 bits (the paper's leaf is 12), in the low
+    #: bits of the node's threshold field (so no wider node word).  A boosted forest's
+    #: leaf is ``n_trees`` times its tree's value plus the initial prediction (up to
+    #: about 40 in the default forest), so the leaves need the range the average does
+    #: not.  The flow, the average: sQ4.5, 10 bits (the width sweep found 10 within its
+    #: 2% test: MAE -0.1%, TTC RMS -2.7% vs float).
+    leaf: Fmt = Fmt(12, 5)
     flow: Fmt = Fmt(10, 5)
     #: Node memory fields: feature index and child address widths.  The paper's
     #: addresses are 12 bits; 10 reach the 1,024 words that 500 splits (1,001 nodes)
@@ -196,13 +200,23 @@ class Config:
     opponent: bool = True
     #: Feed the orthogonal channel's features to the trees too (2 x n_features inputs).
     cross_channel: bool = False
-    # --- random forest -------------------------------------------------------------
+    # --- the forest (its trees are walked and averaged the same way either kind) -----
+    #: "boosted": gradient-boosted trees (squared error, ``learning_rate``, each tree fit
+    #: to the residual of the ones before; scikit-learn's histogram boosting), stored so
+    #: that the engine's average of the leaves is the boosted sum: leaf = n_trees *
+    #: (tree value) + the initial prediction.  "random": the paper's random forest
+    #: (bootstrap samples, ``max_features`` per split, leaves averaged).  Boosting
+    #: undoes much of the random forest's shrinkage toward zero and is better on every
+    #: Table 1 pattern of the validation images (``tauflow ablate``).
+    forest_kind: str = "boosted"
+    learning_rate: float = 0.2
     n_trees: int = 20
     max_splits: int = 500
     max_depth: int = 11
-    min_samples_leaf: int = 5
-    max_features: float = 1.0 / 3.0
-    train_samples: int = 200_000
+    min_samples_leaf: int = 50
+    #: Fraction of the features tried at each split.
+    max_features: float = 1.0
+    train_samples: int = 400_000
     train_locations: int = 10
     train_speed: float = 8.5
     #: "square": (vx, vy) uniform in [-train_speed, train_speed]^2 (the paper);
@@ -253,6 +267,10 @@ class Config:
                 raise ValueError(f"{attr} must be odd and at least 3, got {v}")
         if self.train_speeds not in ("square", "polar"):
             raise ValueError(f"train_speeds must be 'square' or 'polar', got {self.train_speeds!r}")
+        if self.forest_kind not in ("boosted", "random"):
+            raise ValueError(f"forest_kind must be 'boosted' or 'random', got {self.forest_kind!r}")
+        if not 0 < self.learning_rate <= 1:
+            raise ValueError(f"learning_rate must lie in (0, 1], got {self.learning_rate}")
         if self.feature not in ("raw", "normalized"):
             raise ValueError(f"feature must be 'raw' or 'normalized', got {self.feature!r}")
         if not 0 < self.dog_band[0] < self.dog_band[1] <= 0.5:
@@ -405,8 +423,10 @@ class Config:
 DEFAULT = Config()
 
 #: The paper's setup exactly: raw energies only, speeds uniform over the square.
+#: (A random forest, as the paper's, with the training settings it shipped with.)
 PAPER = Config(feature="raw", opponent=False, train_speeds="square", train_affine=0.0,
-               fx=Formats(feature_bits=24), name="paper")
+               forest_kind="random", min_samples_leaf=5, max_features=1.0 / 3.0,
+               train_samples=200_000, fx=Formats(feature_bits=24), name="paper")
 
 PRESETS = {"default": DEFAULT, "paper": PAPER}
 
@@ -416,6 +436,7 @@ def small_config(**changes) -> Config:
     base = Config(
         dog_size=9, dog_band=(0.1, 0.3), nt=5, ft_step=0.2, ft_count=1,
         ns=9, fs=(0.15, 0.3), sigma_s=None, n_trees=4, max_splits=31, max_depth=6,
+        forest_kind="random", min_samples_leaf=5, max_features=1.0 / 3.0,
         train_samples=4000, name="small",
     )
     return base.replace(**changes)

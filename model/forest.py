@@ -175,6 +175,33 @@ class Forest:
         nn = np.array([t.node_count for t in trees], np.int32)
         return cls(feature, threshold, left, right, value, nn, config, dict(meta or {}))
 
+    @classmethod
+    def from_boosted(cls, model, config: Config, meta: dict | None = None) -> "Forest":
+        """A fitted ``HistGradientBoostingRegressor`` (one tree per iteration) as a
+        forest whose :meth:`predict`, the mean of the leaves, is the boosted sum: each
+        leaf ``T * v + b`` (``v`` the tree's value, which includes the learning rate;
+        ``b`` the initial prediction; ``T`` trees).  A split goes left when ``x <=
+        threshold``, as in scikit-learn's own walk (no missing values here)."""
+        trees = [p[0].nodes for p in model._predictors]
+        base = float(np.ravel(model._baseline_prediction)[0])
+        T, size = len(trees), max(len(t) for t in trees)
+        feature = np.full((T, size), -1, np.int16)
+        left = np.full((T, size), -1, np.int16)
+        right = np.full((T, size), -1, np.int16)
+        threshold = np.zeros((T, size))
+        value = np.zeros((T, size))
+        for i, t in enumerate(trees):
+            n = len(t)
+            leaf = t["is_leaf"].astype(bool)
+            feature[i, :n] = np.where(leaf, -1, t["feature_idx"])
+            left[i, :n] = np.where(leaf, -1, t["left"].astype(np.int64))
+            right[i, :n] = np.where(leaf, -1, t["right"].astype(np.int64))
+            threshold[i, :n] = np.where(leaf, 0.0, t["num_threshold"])
+            value[i, :n] = np.where(leaf, T * t["value"] + base, 0.0)
+        nn = np.array([len(t) for t in trees], np.int32)
+        meta = dict(meta or {}, initial_prediction=base)
+        return cls(feature, threshold, left, right, value, nn, config, meta)
+
     def save(self, path) -> None:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)

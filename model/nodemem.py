@@ -9,7 +9,7 @@ Node 0 of each tree is the root and the nodes are in preorder, left subtree firs
 split node's left child is the next word (``i + 1``) and only the right child's address
 is stored.  A split node goes left when ``x[feature] <= threshold`` (signed compare of
 the feature word), else to ``right``.  A leaf has ``feature`` all ones (``LEAF``); its
-value (flow format, ``leaf.width`` bits, two's complement) sits in the low bits of the
+value (``leaf`` format, ``leaf.width`` bits, two's complement) sits in the low bits of the
 threshold field, sign-extended; its child field is zero.  Every child address is larger
 than its parent's.
 

@@ -185,21 +185,46 @@ def training_set(cfg: Config, seed: int = 0, jobs: int = -1, progress: bool = Tr
 
 def fit(X: np.ndarray, y: np.ndarray, cfg: Config, seed: int = 0, jobs: int = -1,
         meta: dict | None = None) -> Forest:
-    """Fit the paper's forest on raw energies ``X`` (``(n, 2, n_features)``)."""
+    """Fit the forest of ``cfg.forest_kind`` on raw energies ``X`` (``(n, 2,
+    n_features)``): ``n_trees`` trees of at most ``max_splits`` splits and depth
+    ``max_depth`` either way.
+
+    "random": scikit-learn's ``RandomForestRegressor`` (bootstrap, ``max_features``).
+    "boosted": ``HistGradientBoostingRegressor`` (squared error, ``n_trees`` iterations
+    at ``learning_rate``, no early stopping, no held-out part; the features binned in
+    255 levels, so every threshold lies between two training values), converted by
+    :meth:`Forest.from_boosted` so that the mean of the leaves is the boosted sum.
+    Returns ``(forest, scikit-learn model)``.
+    """
     import sklearn
-    from sklearn.ensemble import RandomForestRegressor
 
     feats, _ = energy.forest_inputs(X[:, 0].T, X[:, 1].T, cfg)
-    model = RandomForestRegressor(
-        n_estimators=cfg.n_trees, max_leaf_nodes=cfg.max_splits + 1,
-        max_depth=cfg.max_depth, min_samples_leaf=cfg.min_samples_leaf,
-        max_features=cfg.max_features, bootstrap=True, random_state=seed, n_jobs=jobs,
-    )
+    # The trees compare float32 features (Forest.leaf_index): train on the same values.
+    feats = feats.astype(np.float32)
+    if cfg.forest_kind == "boosted":
+        from sklearn.ensemble import HistGradientBoostingRegressor
+
+        model = HistGradientBoostingRegressor(
+            loss="squared_error", learning_rate=cfg.learning_rate, max_iter=cfg.n_trees,
+            max_leaf_nodes=cfg.max_splits + 1, max_depth=cfg.max_depth,
+            min_samples_leaf=cfg.min_samples_leaf, max_features=cfg.max_features,
+            l2_regularization=0.0, early_stopping=False, random_state=seed)
+    else:
+        from sklearn.ensemble import RandomForestRegressor
+
+        model = RandomForestRegressor(
+            n_estimators=cfg.n_trees, max_leaf_nodes=cfg.max_splits + 1,
+            max_depth=cfg.max_depth, min_samples_leaf=cfg.min_samples_leaf,
+            max_features=cfg.max_features, bootstrap=True, random_state=seed, n_jobs=jobs,
+        )
     model.fit(feats, y)
     info = {"seed": seed, "n_samples": int(len(y)), "sklearn": sklearn.__version__,
-            "numpy": np.__version__}
+            "numpy": np.__version__, "forest_kind": cfg.forest_kind}
     info.update(meta or {})
-    forest = Forest.from_sklearn(model, cfg, info)
+    if cfg.forest_kind == "boosted":
+        forest = Forest.from_boosted(model, cfg, info)
+    else:
+        forest = Forest.from_sklearn(model, cfg, info)
     forest.check()
     return forest, model
 
@@ -209,8 +234,8 @@ def _set_key(cfg: Config, seed: int) -> str:
     import hashlib
     import json
 
-    skip = {"feature", "opponent", "cross_channel", "n_trees", "max_splits", "max_depth", "min_samples_leaf",
-            "max_features", "name", "fx"}
+    skip = {"feature", "opponent", "cross_channel", "forest_kind", "learning_rate", "n_trees",
+            "max_splits", "max_depth", "min_samples_leaf", "max_features", "name", "fx"}
     d = {k: v for k, v in cfg.describe().items() if k not in skip}
     d["seed"] = seed
     d["_v"] = 2

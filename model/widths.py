@@ -27,7 +27,9 @@ def _spatial(w, f):
 
 
 def _flow(w, f):
-    return {"leaf": Fmt(w, f), "flow": Fmt(w, f)}
+    """The flow (the trees' average) ``w`` bits; the leaves keep their 2 more integer
+    bits (a boosted forest's leaves span ``n_trees`` times a tree's value)."""
+    return {"leaf": Fmt(w + 2, f), "flow": Fmt(w, f)}
 
 
 #: name -> changes to the default formats (one group at a time).
@@ -52,10 +54,10 @@ VARIANTS = {
     "spatial 12 bit (sQ7.4)": _spatial(12, 4),
     "log2 8/8 bits": {"log_frac": 8, "log_mantissa": 8},
     "log2 6/6 bits": {"log_frac": 6, "log_mantissa": 6},
-    "leaf/flow 10 bit (sQ4.5)": _flow(10, 5),
+    "flow 10 bit (sQ4.5), leaf 12": _flow(10, 5),
     "shift-add average: paper's 3 terms": {"avg_max_error": 0.02},
     "divergence sQ5.14": {"div": Fmt(20, 14)},
-    "log2 6/6 + leaf/flow 10 bit together": {"log_frac": 6, "log_mantissa": 6,
+    "log2 6/6 + flow 10 bit together": {"log_frac": 6, "log_mantissa": 6,
                                              **_flow(10, 5)},
 }
 

@@ -82,7 +82,7 @@ class TreeEngine(wiring.Component):
     busy : Out(1).array(walkers)
         A walk is in progress.
     leaf : Out(cfg.fx.leaf).array(walkers)
-        Leaf value of the last walk (signed, ``cfg.fx.leaf``, e.g. sQ4.5; 0 if cut by
+        Leaf value of the last walk (signed, ``cfg.fx.leaf``, e.g. sQ6.5; 0 if cut by
         the level bound), valid while ``busy`` is low after a walk.
     overrun : Out(1)
         Sticky: a walk was cut by the level bound since reset.

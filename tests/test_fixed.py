@@ -228,19 +228,26 @@ def test_memory_image_round_trips(real_features, tmp_path):
 
 
 def test_node_memory_is_in_preorder(real_features):
-    """The trainer numbers nodes best first; the node memory renumbers them in preorder
-    (left child = next word, so only the right child is stored) and walks to the same
-    leaves.  A forest whose left child is not the next node has no memory image."""
+    """A random forest's trainer numbers nodes best first (the boosted trainer already
+    in preorder); the node memory renumbers them in preorder (left child = next word,
+    so only the right child is stored) and walks to the same leaves.  A forest whose
+    left child is not the next node has no memory image."""
+    from tauflow.model.config import PAPER
+
     cfg, forest, fm, x = real_features
+    paper = load_default(PAPER)
+    for f, c, qf, scrambled in ((forest, cfg, fm.qforest, False),
+                                (paper, PAPER, QuantForest.from_forest(paper, PAPER), True)):
+        split = f.feature >= 0
+        # not preorder as trained (the random forest)
+        assert (f.left[split] != np.nonzero(split)[1] + 1).any() == scrambled
+        t, k = np.nonzero(qf.feature >= 0)
+        assert np.array_equal(qf.left[t, k], k + 1)
+        old = preorder(f)[3]
+        n = np.arange(f.feature.shape[0])[:, None]
+        assert np.array_equal(np.sort(qf.leaf[qf.feature < 0]),
+                              np.sort(quantize(f.value[n, old], c.fx.leaf)[qf.feature < 0]))
     qf = fm.qforest
-    split = forest.feature >= 0
-    assert (forest.left[split] != np.nonzero(split)[1] + 1).any()    # not preorder as trained
-    t, k = np.nonzero(qf.feature >= 0)
-    assert np.array_equal(qf.left[t, k], k + 1)
-    old = preorder(forest)[3]
-    n = np.arange(forest.feature.shape[0])[:, None]
-    assert np.array_equal(np.sort(qf.leaf[qf.feature < 0]),
-                          np.sort(quantize(forest.value[n, old], cfg.fx.leaf)[qf.feature < 0]))
     bad = QuantForest(*(a.copy() for a in (qf.feature, qf.threshold, qf.left, qf.right,
                                            qf.leaf, qf.n_nodes)), cfg)
     bad.left[0, 0] = 2
