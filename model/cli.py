@@ -34,6 +34,28 @@ def _stride_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(f"a power of two (1, 2, 4, ...), got {text!r}") from None
 
 
+def _nonneg_float(text: str) -> float:
+    """``--noise``: a noise sigma in grey levels, zero or more."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = -1.0
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"a number of grey levels, 0 or more, got {text!r}")
+    return v
+
+
+def _flicker(text: str) -> float:
+    """``--flicker``: a brightness fraction in [0, 1)."""
+    try:
+        v = float(text)
+    except ValueError:
+        v = -1.0
+    if not 0 <= v < 1:
+        raise argparse.ArgumentTypeError(f"a fraction in [0, 1), e.g. 0.05, got {text!r}")
+    return v
+
+
 def _strided(args, cfg: Config) -> Config:
     """``cfg`` on the probe grid ``--stride`` asks for (unchanged without it)."""
     s = getattr(args, "stride", None)
@@ -104,6 +126,8 @@ def cmd_eval(args) -> int:
 
     cfg = _config(args)
     out = Path(args.out)
+    if args.what == "flow" and args.noise:
+        raise UsageError("--noise is for `tauflow eval ttc`")
     if args.what == "flow":
         models = {"forest": _model(args, cfg, kind="float"),
                   "forest (fixed)": _model(args, cfg, kind="fixed")}
@@ -120,6 +144,8 @@ def cmd_eval(args) -> int:
         _write_json(out / "flow.json", res)
         plots.flow_plots(res, out)
         print(plots.flow_table(res))
+    elif args.noise:
+        return _eval_ttc_noise(args, cfg, out)
     else:
         model = _model(args, cfg)
         cfg = model.cfg
@@ -133,6 +159,37 @@ def cmd_eval(args) -> int:
         _write_json(out / "ttc.json", res)
         plots.ttc_plots(res, out)
         print(plots.ttc_table(res))
+    return 0
+
+
+def _eval_ttc_noise(args, cfg, out: Path) -> int:
+    """Figure 4's pooled RMS on clean frames, with the flicker alone, and with each noise
+    level alone and with the flicker (no OpenCV baselines); ``ttc_noise.json``."""
+    from . import evaluate
+
+    model = _model(args, cfg)
+    cfg = model.cfg
+    settings = [(0.0, 0.0)]
+    if args.flicker:
+        settings.append((0.0, args.flicker))
+    for sigma in args.noise:
+        settings.append((sigma, 0.0))
+        if args.flicker:
+            settings.append((sigma, args.flicker))
+    rows = []
+    for sigma, flicker in settings:
+        res = evaluate.evaluate_ttc(model, cfg, baselines=False, jobs=args.jobs,
+                                    frames_limit=args.frames, progress=not args.quiet,
+                                    noise=sigma, flicker=flicker)
+        rows.append({"noise": sigma, "flicker": flicker,
+                     "pooled_rms": res["pooled_rms"]["model"],
+                     "sequences": {n: r["model"]["rms"] for n, r in res["sequences"].items()}})
+        r = rows[-1]
+        print(f"noise sigma {sigma:g}, flicker +-{100 * flicker:g}%: pooled TTC RMS "
+              f"{r['pooled_rms']:.3f} s ({r['pooled_rms'] / rows[0]['pooled_rms']:.2f}x "
+              f"clean); " + ", ".join(f"{n} {v:.3f}" for n, v in r["sequences"].items()),
+              flush=True)
+    _write_json(out / "ttc_noise.json", {"model_kind": args.model, "rows": rows})
     return 0
 
 
@@ -339,9 +396,18 @@ def cmd_fixed(args) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """Argument errors as one line, ``tauflow: error: ...`` (exit 2), without the usage
+    block (``--help`` has it)."""
+
+    def error(self, message):
+        self.exit(2, f"tauflow: error: {self.prog.split()[-1]}: {message}\n"
+                  if " " in self.prog else f"tauflow: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="tauflow", description=__doc__)
-    sub = p.add_subparsers(dest="cmd", required=True)
+    p = _Parser(prog="tauflow", description=__doc__)
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
 
     def common(sp, jobs=True):
         sp.add_argument("--forest", help="forest file (default: the shipped one)")
@@ -379,6 +445,12 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--images", type=int, help="first N images only (flow)")
     sp.add_argument("--frames", type=int, help="first N frames of each sequence only (ttc)")
     sp.add_argument("--no-baselines", action="store_true", help="skip the OpenCV baselines")
+    sp.add_argument("--noise", type=_nonneg_float, nargs="+", metavar="SIGMA",
+                    help="ttc: Figure 4 again with Gaussian sensor noise of each SIGMA grey "
+                         "levels (and with --flicker), pooled RMS against clean")
+    sp.add_argument("--flicker", type=_flicker, default=0.05,
+                    help="with --noise: brightness flicker, +-fraction per frame "
+                         "(default 0.05; 0: none)")
     common(sp)
     sp.set_defaults(func=cmd_eval)
 

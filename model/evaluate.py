@@ -26,7 +26,7 @@ from . import ttc as ttc_mod
 from .baselines import opencv_flow_ttc
 from .config import Config
 from .data import EVAL_IMAGES, TTC_IMAGES, eval_image, eval_source, nasa_frames
-from .sequences import looming, rotation, translation, ttc_looming
+from .sequences import looming, rotation, sensor_noise, translation, ttc_looming
 
 __all__ = ["PATTERNS", "PAPER", "pattern_levels", "evaluate_flow", "evaluate_ttc",
            "evaluate_real"]
@@ -154,9 +154,12 @@ def _rms(est: dict, gt: np.ndarray, cfg: Config):
 
 
 def _ttc_one(model, cfg: Config, name: str, baselines: bool, frames_limit: int | None,
-             every: int = 1, baseline_cal: dict | None = None):
+             every: int = 1, baseline_cal: dict | None = None, noise: tuple = (0.0, 0.0),
+             seed: int = 0):
     seq = ttc_looming(eval_source(name), shape=cfg.image_size, ttc0=TTC0, fps=cfg.fps)
     frames = seq.frames if frames_limit is None else seq.frames[:frames_limit]
+    if any(noise):
+        frames = sensor_noise(frames, *noise, seed=seed)
     est, est_md, est_eq5, masks, valid_frac = {}, {}, {}, {}, {}
     for r in model.run(frames, every=every):
         est[r.frame] = ttc_mod.global_ttc(r.ttc, cfg)
@@ -190,11 +193,14 @@ def _ttc_one(model, cfg: Config, name: str, baselines: bool, frames_limit: int |
 
 def evaluate_ttc(model, cfg: Config, images=TTC_IMAGES, baselines: bool = True,
                  jobs: int = 1, frames_limit: int | None = None, progress: bool = True,
-                 every: int = 1):
+                 every: int = 1, noise: float = 0.0, flicker: float = 0.0):
     """Figure 4: per-sequence and pooled RMS of the global TTC, with OpenCV baselines
     (:mod:`tauflow.model.baselines`).
 
-    ``every``: evaluate every n-th output frame only (width sweeps)."""
+    ``every``: evaluate every n-th output frame only (width sweeps).  ``noise``,
+    ``flicker``: the frames through :func:`~tauflow.model.sequences.sensor_noise`
+    (Gaussian noise of that many grey levels, brightness +-flicker per frame), seeded
+    by the sequence's index, so each setting sees the same noise."""
     from joblib import Parallel, delayed
     from tqdm import tqdm
 
@@ -203,8 +209,9 @@ def evaluate_ttc(model, cfg: Config, images=TTC_IMAGES, baselines: bool = True,
     bcal = {m: ttc_mod.Calibration.from_dict(stored[m]) for m in ("farneback", "dis")
             if m in stored}
     with Parallel(n_jobs=jobs, return_as="generator") as par:
-        it = par(delayed(_ttc_one)(model, cfg, n, baselines, frames_limit, every, bcal)
-                 for n in images)
+        it = par(delayed(_ttc_one)(model, cfg, n, baselines, frames_limit, every, bcal,
+                                   (noise, flicker), i)
+                 for i, n in enumerate(images))
         for name, r in tqdm(it, total=len(images), desc="ttc eval", unit="seq",
                             disable=not progress):
             seqs[name] = r
@@ -224,7 +231,7 @@ def evaluate_ttc(model, cfg: Config, images=TTC_IMAGES, baselines: bool = True,
         pooled[m] = math.sqrt(sq / n) if n else float("nan")
     return {"sequences": seqs, "pooled_rms": pooled,
             "protocol": {"ttc0": TTC0, "fps": cfg.fps, "range": [cfg.ttc_min, cfg.ttc_max],
-                         "every": every}}
+                         "every": every, "noise": noise, "flicker": flicker}}
 
 
 def _trend(ks: np.ndarray, est: np.ndarray, fps: float) -> dict:

@@ -39,6 +39,21 @@ def to_uint8(x: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(x), 0, 255).astype(np.uint8)
 
 
+def sensor_noise(frames: np.ndarray, sigma: float = 0.0, flicker: float = 0.0,
+                 seed: int = 0) -> np.ndarray:
+    """``frames`` (uint8) as a camera would give them: each frame's brightness scaled by
+    its own factor uniform in ``1 +- flicker`` (frame-to-frame flicker), then Gaussian
+    sensor noise of ``sigma`` grey levels per pixel, rounded and clipped to 0..255.
+    Deterministic for a ``seed``."""
+    if sigma < 0 or not 0 <= flicker < 1:
+        raise ValueError(f"noise sigma must be >= 0 and flicker in [0, 1), got {sigma}, {flicker}")
+    rng = np.random.default_rng(seed)
+    x = np.asarray(frames, dtype=np.float64)
+    gain = 1.0 + rng.uniform(-flicker, flicker, size=(x.shape[0],) + (1,) * (x.ndim - 1))
+    return to_uint8(x * gain + rng.normal(0.0, sigma, size=x.shape) if sigma
+                    else x * gain)
+
+
 def sample(coeffs: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Cubic-spline sample of an image whose spline coefficients are ``coeffs``."""
     return ndimage.map_coordinates(coeffs, [y, x], order=3, mode="reflect", prefilter=False)

@@ -44,11 +44,17 @@ def combine_groups(cfg: Config) -> list[tuple[int, int]]:
     return [(f, s) for f in range(len(cfg.ft_pos)) for s in range(len(cfg.fs))]
 
 
+#: Cycles of a combiner lane besides its 4 a group: load, the four sums, their rounding,
+#: the squarer's operand, product (M) and output (P) registers, the energy register and
+#: the output beat.
+_COMBINE_FIXED = 7
+
+
 def combine_plan(cfg: Config, period: int) -> tuple[int, int]:
     """``(lanes, groups per lane)`` of the energy combiners of a Gabor filter that starts
-    an output every ``period`` cycles: a lane takes 4 cycles a group and ``4 n + 6`` in
-    all, which must fit in ``period``."""
-    per = max(1, (period - 6) // 4)
+    an output every ``period`` cycles: a lane takes 4 cycles a group and ``4 n + 7`` in
+    all (:data:`_COMBINE_FIXED`), which must fit in ``period``."""
+    per = max(1, (period - _COMBINE_FIXED) // 4)
     n = len(combine_groups(cfg))
     lanes = math.ceil(n / per)
     return lanes, math.ceil(n / lanes)
@@ -57,7 +63,7 @@ def combine_plan(cfg: Config, period: int) -> tuple[int, int]:
 def combine_period(cfg: Config, period: int) -> int:
     """The period the combiners allow (at least ``period``)."""
     _, per = combine_plan(cfg, period)
-    return max(period, 4 * per + 6)
+    return max(period, 4 * per + _COMBINE_FIXED)
 
 
 class FoldedFilter(wiring.Component):
@@ -92,7 +98,8 @@ class FoldedFilter(wiring.Component):
     accumulators (pair sums by the real taps, differences by the imaginary ones); then
     :func:`combine_plan` lanes form the energies of each ``(fT, fS)`` group (the four
     products' sums and differences, rounding by ``shifts["spatial"]``, saturation to
-    ``cfg.fx.spatial``, squares: one squarer a lane), exactly
+    ``cfg.fx.spatial``, squares: one squarer a lane, operands, product and output
+    registered), exactly
     :func:`tauflow.model.fixed.spatial_energy`.
 
     **Lanes.**  ``step`` and ``phase`` (along ``x`` only): the outputs are the positions
@@ -433,7 +440,7 @@ class FoldedFilter(wiring.Component):
         sh = fixed.shifts(cfg)["spatial"]
         lanes, per = combine_plan(cfg, self._period)
         groups = combine_groups(cfg)
-        t_end = 4 * per + 4
+        t_end = 4 * per + _COMBINE_FIXED - 2
 
         hold = {}
         for (q, bi), (a_s, a_d) in accs.items():
@@ -496,6 +503,10 @@ class FoldedFilter(wiring.Component):
             sq_v = Signal(name=f"l{li}_sq_v")
             usq2 = Signal(range(t_end + 1), name=f"l{li}_usq2")
             dp.d.sync += [sq.eq(opnd * opnd), sq_v.eq(sqv), usq2.eq(usq)]
+            # The square registered again (the DSP48E1's P register), like the filters'.
+            sq, sq_v, usq2 = (delay(dp, sq, 1, name=f"l{li}_sqp"),
+                              delay(dp, sq_v, 1, name=f"l{li}_sqp_v"),
+                              delay(dp, usq2, 1, name=f"l{li}_usq3"))
             e_acc = Signal(unsigned(2 * sp.width), name=f"l{li}_eacc")
             with dp.If(sq_v & ~usq2[0]):
                 dp.d.sync += e_acc.eq(sq)

@@ -35,6 +35,16 @@ def _one_line_error(r):
     assert "Traceback" not in r.stderr
 
 
+@pytest.mark.parametrize("args", [["ttc", "--noise", "-1"], ["ttc", "--noise", "x"],
+                                  ["ttc", "--noise", "4", "--flicker", "1.5"],
+                                  ["flow", "--noise", "4"]])
+def test_bad_noise_arguments(tmp_path, args):
+    r = run("eval", *args, "--out", tmp_path / "e")
+    _one_line_error(r)
+    assert "noise" in r.stderr or "flicker" in r.stderr or "fraction" in r.stderr
+    assert not (tmp_path / "e").exists()
+
+
 def test_missing_file(tmp_path):
     r = run("flow", tmp_path / "nope.png", "--out", tmp_path / "o.npz")
     _one_line_error(r)

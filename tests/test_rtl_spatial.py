@@ -191,15 +191,15 @@ def test_folded_schedule():
         spatial_stage(cfg, 44, "parallel")
     assert FoldedSpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=44) == 44
     assert FoldedSpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=0) == cfg.ns == 41
-    # 44 cycles: lanes of 9 groups (4 x 9 + 6 = 42 <= 44), 4 lanes; 41: 8 groups, 5 lanes
+    # 44 cycles: lanes of 9 groups (4 x 9 + 7 = 43 <= 44), 4 lanes; 41: 8 groups, 5 lanes
     assert combine_plan(cfg, 44) == (4, 9) and combine_plan(cfg, 41) == (5, 8)
     # per channel 17 Gauss + 17 x 4 Gabor + the lanes' squarers
     assert FoldedSpatialEnergy.multipliers_of(cfg=cfg, cycles=44) == 2 * (17 + 68 + 4)
     # a line memory (41 lines) and a row memory (41 elements) per channel
     assert FoldedSpatialEnergy.memory_bits(cfg=cfg, width=320) == 41 * 321 * 17 * (12 + 13)
     small = small_config()                           # 9 taps, 5 signals, 3 x 2 groups
-    assert combine_period(small, 9) == 10            # one group a lane: 4 + 6 cycles
-    assert FoldedSpatialEnergy.cycles_per_pixel(cfg=small, cycles=0) == 10
+    assert combine_period(small, 9) == 11            # one group a lane: 4 + 7 cycles
+    assert FoldedSpatialEnergy.cycles_per_pixel(cfg=small, cycles=0) == 11
     with pytest.raises(ValueError, match="axis"):
         FoldedFilter(cfg=small, axis="z", kind="gauss", code=16, width=4, height=4)
 
@@ -261,10 +261,10 @@ def test_gauss_shared_multipliers(axis):
 def test_laned_schedule():
     cfg = DEFAULT
     # 11 cycles: 4 lanes of the 42-cycle period (ns + 1: Gauss signals in pairs on one
-    # multiplier; combiners of 9 groups, 4 lanes), 10.5 cycles per pixel
+    # multiplier; combiners of 8 groups, 5 lanes: 4 x 8 + 7 = 39), 10.5 cycles per pixel
     assert FoldedSpatialEnergy.period_of(cfg=cfg, cycles=11) == 42
     assert FoldedSpatialEnergy.cycles_per_pixel(cfg=cfg, cycles=11) == 10.5
-    assert FoldedSpatialEnergy.multipliers_of(cfg=cfg, cycles=11) == 2 * 4 * (9 + 68 + 4)
+    assert FoldedSpatialEnergy.multipliers_of(cfg=cfg, cycles=11) == 2 * 4 * (9 + 68 + 5)
     # the line memories are split between the lanes, the row memories copied
     assert FoldedSpatialEnergy.memory_bits(cfg=cfg, width=640, cycles=11) == (
         (41 * 640 + 4 * (41 + 7)) * 17 * (12 + 13))
@@ -272,8 +272,8 @@ def test_laned_schedule():
         FoldedSpatialEnergy(cfg=cfg, width=642, height=8, cycles=11)
 
 
-LANED = [  # small configuration: period 10; cycles -> lanes
-    pytest.param(5, 8, 5, id="2lanes-8x5"),
+LANED = [  # small configuration: period 11; cycles -> lanes
+    pytest.param(6, 8, 5, id="2lanes-8x5"),
     pytest.param(3, 12, 6, id="4lanes-12x6"),
     pytest.param(3, 4, 3, id="4lanes-4x3"),     # every output sees padding
     pytest.param(3, 12, 2, id="4lanes-12x2"),

@@ -58,3 +58,24 @@ def test_ttc_looming_labels_and_geometry(img):
     # Divergence per frame is 2 / (TTC in frames).
     f = s.flow[5]
     assert (f[0, 0, 1] - f[0, 0, 0]) == pytest.approx(1.0 / (s.ttc[5] * 10))
+
+
+def test_sensor_noise():
+    """Flicker scales each frame by one factor within 1 +- f; noise has the asked
+    standard deviation; both deterministic for a seed; values rounded and clipped."""
+    from tauflow.model.sequences import sensor_noise
+    frames = np.full((40, 60, 80), 100, np.uint8)
+    fl = sensor_noise(frames, 0.0, 0.05, seed=3)
+    gains = fl.reshape(40, -1).astype(float) / 100
+    assert (gains.min(axis=1) == gains.max(axis=1)).all()          # one factor a frame
+    assert 0.95 - 0.01 <= gains.min() and gains.max() <= 1.05 + 0.01
+    assert gains.std() > 0.02                                       # and it does vary
+    n = sensor_noise(frames, 4.0, 0.0, seed=3).astype(float)
+    assert abs(n.std() - 4.0) < 0.1 and abs(n.mean() - 100) < 0.1
+    assert np.array_equal(sensor_noise(frames, 4.0, 0.05, seed=7), sensor_noise(frames, 4.0, 0.05, seed=7))
+    assert not np.array_equal(sensor_noise(frames, 4.0, 0.05, seed=7), sensor_noise(frames, 4.0, 0.05, seed=8))
+    hi = sensor_noise(np.full((2, 8, 8), 254, np.uint8), 6.0, 0.05, seed=0)
+    assert hi.dtype == np.uint8 and hi.max() == 255                  # clipped, not wrapped
+    assert np.array_equal(sensor_noise(frames, 0.0, 0.0), frames)
+    with pytest.raises(ValueError):
+        sensor_noise(frames, -1.0)

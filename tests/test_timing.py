@@ -181,10 +181,10 @@ def test_dsp_and_bram_registers(tmp_path):
                                              ("gauss", "y", True)])
 def test_folded_filter_registers(tmp_path, kind, axis, share):
     """The spatial stage's folded filters (small configuration), synthesised: every
-    filter multiplier is fully pipelined (operands, M and P registers; the shared Gauss's
-    is fed through its operand multiplexer, so its A/B registers stay in fabric), except
-    the Gabor energy squarers (one per combiner lane, no P register); every block RAM
-    read is registered before any logic."""
+    filter multiplier and every Gabor energy squarer (one per combiner lane) is fully
+    pipelined (operands, M and P registers; the shared Gauss's is fed through its
+    operand multiplexer, so its A/B registers stay in fabric); every block RAM read is
+    registered before any logic."""
     from tauflow.model.config import small_config
     from tauflow.rtl.folded import FoldedFilter, combine_plan
     from tauflow.rtl.layouts import shape_of
@@ -198,8 +198,8 @@ def test_folded_filter_registers(tmp_path, kind, axis, share):
     d, b = res["timing"]["dsp"], res["timing"]["bram"]
     squarers = combine_plan(cfg, f.period)[0] if kind == "gabor" else 0
     assert d["count"] > squarers
-    assert d["preg"] == d["mreg"] - squarers == d["count"] - squarers
-    assert d["fully_pipelined"] == d["count"] - squarers - (1 if share else 0)
+    assert d["preg"] == d["mreg"] == d["count"]
+    assert d["fully_pipelined"] == d["count"] - (1 if share else 0)
     assert b["unregistered"] == 0 and b["do_reg"] + b["fabric_reg"] == b["ports_used"]
 
 
