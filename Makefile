@@ -7,7 +7,7 @@ JOBS    ?= 2
 
 export PYTHONHASHSEED := 0
 
-.PHONY: all venv verilog ip formal notebook report report-sweep test regress mutate eval eval-flow eval-ttc eval-ttc-fixed bench train calibrate \
+.PHONY: all venv verilog ip formal notebook report report-sweep test regress mutate eval eval-flow eval-ttc eval-ttc-fixed eval-noise bench train calibrate \
         ablate sweep stages clean
 
 all: eval
@@ -39,7 +39,7 @@ formal: $(STAMP)
 	$(PY) formal/prove.py
 
 test: $(STAMP)
-	$(PY) -m pytest -n $(JOBS) -m "not slow" tests
+	$(PY) -m pytest -n $(JOBS) -m "not slow" --durations=25 tests
 
 # The tests unmutated first (a killed mutant means something only if its tests pass
 # without it), then the mutants, one test process at a time (tools/mutate.py).
@@ -60,6 +60,9 @@ eval-ttc: $(STAMP)
 
 eval-ttc-fixed: $(STAMP)
 	$(VENV)/bin/tauflow eval ttc --model fixed --no-baselines --out build/eval/fixed
+
+eval-noise: $(STAMP)
+	$(VENV)/bin/tauflow eval ttc --noise 2 4 6 --flicker 0.05 --out build/eval
 
 bench: $(STAMP)
 	$(VENV)/bin/tauflow bench
