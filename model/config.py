@@ -134,8 +134,8 @@ class Formats:
     feature_bits: int = 13
     #: Leaf value, pixels/frame: sQ6.5, 12 bits (the paper's leaf is 12), in the low
     #: bits of the node's threshold field (so no wider node word).  A boosted forest's
-    #: leaf is ``n_trees`` times its tree's value plus the initial prediction (up to
-    #: about 40 in the default forest), so the leaves need the range the average does
+    #: leaf is ``n_trees`` times its tree's value plus the initial prediction (+-32 in
+    #: the shipped forest), so the leaves need the range the average does
     #: not.  The flow, the average: sQ4.5, 10 bits (the width sweep found 10 within its
     #: 2% test: MAE -0.1%, TTC RMS -2.7% vs float).
     leaf: Fmt = Fmt(12, 5)

@@ -304,7 +304,7 @@ def test_core_verilator_testbench_c_driver():
 
 
 #: The fast build's form on the small configuration: the spatial stage in four folded
-#: lanes (``spatial_cycles`` below ``ns``: 2.5 cycles/pixel), three forest lanes of two
+#: lanes (``spatial_cycles`` below ``ns``: 2.75 cycles/pixel), three forest lanes of two
 #: walkers, one node-memory bank, the DDR frame store.
 QUICK_FAST = QUICK.replace(name="quick-fast", spatial_cycles=3, walkers=2, lanes=3,
                            forest_banks=1, frame_store="ddr", debug=True)

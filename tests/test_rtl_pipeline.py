@@ -81,7 +81,10 @@ def test_pipeline_looming_debug(stall):
     assert valid.any() and (~valid[want["known"]]).any()
 
 
-@pytest.mark.parametrize("kind", [pytest.param("looming", marks=pytest.mark.slow), "translation"])
+# Both in make regress: the core tests (test_rtl_core.py) stream the same results-only
+# pipeline in make test.
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["looming", "translation"])
 def test_pipeline_results_only(kind):
     cfg, forest = small_forest()
     frames = frames_of(kind, cfg, cfg.nt + 2, 32, 40)
