@@ -44,9 +44,10 @@ def combine_groups(cfg: Config) -> list[tuple[int, int]]:
     return [(f, s) for f in range(len(cfg.ft_pos)) for s in range(len(cfg.fs))]
 
 
-#: Cycles of a combiner lane besides its 4 a group: load, the four sums, their rounding,
-#: the squarer's operand, product (M) and output (P) registers, the energy register and
-#: the output beat.
+#: Cycles of a combiner lane besides its 4 a group: its pipeline (operand load, sums,
+#: rounding, the squarer's operand, product and output registers, the energy
+#: accumulation) and the output beat, less the overlap with the groups' own cycles.
+#: 6 before the squarer's output (P) register.
 _COMBINE_FIXED = 7
 
 
