@@ -155,25 +155,29 @@ class Forest:
 
     # --- conversion and files ------------------------------------------------------
     @classmethod
-    def from_sklearn(cls, model, config: Config, meta: dict | None = None) -> "Forest":
-        trees = [e.tree_ for e in model.estimators_]
-        size = max(t.node_count for t in trees)
-        T = len(trees)
-        feature = np.full((T, size), -1, np.int16)
-        left = np.full((T, size), -1, np.int16)
-        right = np.full((T, size), -1, np.int16)
-        threshold = np.zeros((T, size))
-        value = np.zeros((T, size))
-        for i, t in enumerate(trees):
-            n = t.node_count
-            leaf = t.children_left[:n] < 0
-            feature[i, :n] = np.where(leaf, -1, t.feature[:n])
-            left[i, :n] = t.children_left[:n]
-            right[i, :n] = t.children_right[:n]
-            threshold[i, :n] = np.where(leaf, 0.0, t.threshold[:n])
-            value[i, :n] = t.value[:n, 0, 0]
-        nn = np.array([t.node_count for t in trees], np.int32)
+    def _from_trees(cls, trees: list, config: Config, meta: dict) -> "Forest":
+        """A forest from per-tree ``(feature, left, right, threshold, value)`` node arrays
+        (feature -1 and children -1 at a leaf), padded to the largest tree."""
+        T, size = len(trees), max(len(t[0]) for t in trees)
+        feature, left, right = (np.full((T, size), -1, np.int16) for _ in range(3))
+        threshold, value = np.zeros((T, size)), np.zeros((T, size))
+        for i, arrays in enumerate(trees):
+            n = len(arrays[0])
+            for dst, src in zip((feature, left, right, threshold, value), arrays):
+                dst[i, :n] = src
+        nn = np.array([len(t[0]) for t in trees], np.int32)
         return cls(feature, threshold, left, right, value, nn, config, dict(meta or {}))
+
+    @classmethod
+    def from_sklearn(cls, model, config: Config, meta: dict | None = None) -> "Forest":
+        trees = []
+        for e in model.estimators_:
+            t, n = e.tree_, e.tree_.node_count
+            leaf = t.children_left[:n] < 0
+            trees.append((np.where(leaf, -1, t.feature[:n]), t.children_left[:n],
+                          t.children_right[:n], np.where(leaf, 0.0, t.threshold[:n]),
+                          t.value[:n, 0, 0]))
+        return cls._from_trees(trees, config, meta)
 
     @classmethod
     def from_boosted(cls, model, config: Config, meta: dict | None = None) -> "Forest":
@@ -182,25 +186,18 @@ class Forest:
         leaf ``T * v + b`` (``v`` the tree's value, which includes the learning rate;
         ``b`` the initial prediction; ``T`` trees).  A split goes left when ``x <=
         threshold``, as in scikit-learn's own walk (no missing values here)."""
-        trees = [p[0].nodes for p in model._predictors]
+        nodes = [p[0].nodes for p in model._predictors]
         base = float(np.ravel(model._baseline_prediction)[0])
-        T, size = len(trees), max(len(t) for t in trees)
-        feature = np.full((T, size), -1, np.int16)
-        left = np.full((T, size), -1, np.int16)
-        right = np.full((T, size), -1, np.int16)
-        threshold = np.zeros((T, size))
-        value = np.zeros((T, size))
-        for i, t in enumerate(trees):
-            n = len(t)
+        T = len(nodes)
+        trees = []
+        for t in nodes:
             leaf = t["is_leaf"].astype(bool)
-            feature[i, :n] = np.where(leaf, -1, t["feature_idx"])
-            left[i, :n] = np.where(leaf, -1, t["left"].astype(np.int64))
-            right[i, :n] = np.where(leaf, -1, t["right"].astype(np.int64))
-            threshold[i, :n] = np.where(leaf, 0.0, t["num_threshold"])
-            value[i, :n] = np.where(leaf, T * t["value"] + base, 0.0)
-        nn = np.array([len(t) for t in trees], np.int32)
-        meta = dict(meta or {}, initial_prediction=base)
-        return cls(feature, threshold, left, right, value, nn, config, meta)
+            trees.append((np.where(leaf, -1, t["feature_idx"]),
+                          np.where(leaf, -1, t["left"].astype(np.int64)),
+                          np.where(leaf, -1, t["right"].astype(np.int64)),
+                          np.where(leaf, 0.0, t["num_threshold"]),
+                          np.where(leaf, T * t["value"] + base, 0.0)))
+        return cls._from_trees(trees, config, dict(meta or {}, initial_prediction=base))
 
     def save(self, path) -> None:
         path = Path(path)
