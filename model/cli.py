@@ -34,25 +34,16 @@ def _stride_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(f"a power of two (1, 2, 4, ...), got {text!r}") from None
 
 
-def _nonneg_float(text: str) -> float:
-    """``--noise``: a noise sigma in grey levels, zero or more."""
+def _noise_arg(kind: str, text: str) -> float:
+    """``--noise`` / ``--flicker``: a number :func:`~.sequences.check_noise` accepts."""
+    from .sequences import check_noise
     try:
         v = float(text)
+        check_noise(**{kind: v})
     except ValueError:
-        v = -1.0
-    if not v >= 0 or v == float("inf"):
-        raise argparse.ArgumentTypeError(f"a number of grey levels, 0 or more, got {text!r}")
-    return v
-
-
-def _flicker(text: str) -> float:
-    """``--flicker``: a brightness fraction in [0, 1)."""
-    try:
-        v = float(text)
-    except ValueError:
-        v = -1.0
-    if not 0 <= v < 1:
-        raise argparse.ArgumentTypeError(f"a fraction in [0, 1), e.g. 0.05, got {text!r}")
+        what = ("a number of grey levels, 0 or more" if kind == "sigma"
+                else "a fraction in [0, 1), e.g. 0.05")
+        raise argparse.ArgumentTypeError(f"{what}, got {text!r}") from None
     return v
 
 
@@ -445,10 +436,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--images", type=int, help="first N images only (flow)")
     sp.add_argument("--frames", type=int, help="first N frames of each sequence only (ttc)")
     sp.add_argument("--no-baselines", action="store_true", help="skip the OpenCV baselines")
-    sp.add_argument("--noise", type=_nonneg_float, nargs="+", metavar="SIGMA",
+    sp.add_argument("--noise", type=lambda t: _noise_arg("sigma", t), nargs="+", metavar="SIGMA",
                     help="ttc: Figure 4 again with Gaussian sensor noise of each SIGMA grey "
                          "levels (and with --flicker), pooled RMS against clean")
-    sp.add_argument("--flicker", type=_flicker, default=0.05,
+    sp.add_argument("--flicker", type=lambda t: _noise_arg("flicker", t), default=0.05,
                     help="with --noise: brightness flicker, +-fraction per frame "
                          "(default 0.05; 0: none)")
     common(sp)

@@ -39,14 +39,22 @@ def to_uint8(x: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(x), 0, 255).astype(np.uint8)
 
 
+def check_noise(sigma: float = 0.0, flicker: float = 0.0) -> None:
+    """The rule of :func:`sensor_noise`'s settings: a finite sigma >= 0 grey levels, a
+    flicker fraction in [0, 1).  Raises ValueError."""
+    if not 0 <= sigma < float("inf"):
+        raise ValueError(f"noise sigma must be a number of grey levels >= 0, got {sigma}")
+    if not 0 <= flicker < 1:
+        raise ValueError(f"flicker must be a fraction in [0, 1), got {flicker}")
+
+
 def sensor_noise(frames: np.ndarray, sigma: float = 0.0, flicker: float = 0.0,
                  seed: int = 0) -> np.ndarray:
     """``frames`` (uint8) as a camera would give them: each frame's brightness scaled by
     its own factor uniform in ``1 +- flicker`` (frame-to-frame flicker), then Gaussian
     sensor noise of ``sigma`` grey levels per pixel, rounded and clipped to 0..255.
     Deterministic for a ``seed``."""
-    if sigma < 0 or not 0 <= flicker < 1:
-        raise ValueError(f"noise sigma must be >= 0 and flicker in [0, 1), got {sigma}, {flicker}")
+    check_noise(sigma, flicker)
     rng = np.random.default_rng(seed)
     x = np.asarray(frames, dtype=np.float64)
     gain = 1.0 + rng.uniform(-flicker, flicker, size=(x.shape[0],) + (1,) * (x.ndim - 1))
