@@ -18,13 +18,13 @@ import math
 
 from amaranth.hdl import Array, Cat, EnableInserter, Module, Mux, Shape, Signal, signed, unsigned
 from amaranth.lib import data, stream, wiring
-from amaranth.lib.memory import Memory
 from amaranth.lib.wiring import In, Out
 
 from tauflow.model import fixed
 from tauflow.model.config import Config
 from tauflow.model.fixedpoint import bits_for
 
+from .bram import BankedMemory
 from .arith import delay, interval, round_shift, saturate
 from .layouts import element_layout, energies_shape, energy_layout, shape_of, temporal_layout
 from .spatial_energy import SpatialEnergy, _signals, fork_channels, gap_fifo, join_channels
@@ -32,6 +32,10 @@ from .spatial_energy import SpatialEnergy, _signals, fork_channels, gap_fifo, jo
 __all__ = ["FoldedFilter", "LanedFilter", "FoldedSpatialEnergy", "spatial_lanes", "combine_groups", "combine_plan",
            "combine_period", "spatial_stage"]
 
+#: Cycles from a window read's address to its element in the pre-adders' register
+#: stage: the block RAM, its bank's register (:class:`~.bram.BankedMemory`), the
+#: register after the banks' multiplexer.
+_READ = 3
 #: Read kinds of the window walk: the centre, the element ``k`` back, ``k`` ahead.
 _C, _L, _H = 0, 1, 2
 #: Operations after the pre-adder: none, centre, pair sum, pair difference.
@@ -73,8 +77,9 @@ class FoldedFilter(wiring.Component):
     zero outside, over a memory window walked one element a cycle.
 
     **Window.**  Along ``x`` a memory of ``ns`` elements, along ``y`` of ``ns`` lines
-    (``ns * width`` elements), both one write and one read port (read latency 1, the
-    read data registered once more before use), each
+    (``ns * width`` elements), both a :class:`~.bram.BankedMemory` of one write and one
+    read port (every block RAM's read data registered, then the banks' selection: an
+    element reaches the pre-adders ``_READ`` = 3 cycles after its address), each
     element the ``n_sig`` codes of a pixel.  The input side writes element after element
     (slot ``g mod ns`` for the ``g``-th line or frame row written since reset); the output
     side reads, for output ``a`` (its position along the axis), the elements ``a``,
@@ -183,9 +188,8 @@ class FoldedFilter(wiring.Component):
         m.d.comb += en.eq(~self.o.valid | self.o.ready)
 
         elem = data.ArrayLayout(code, nsig)
-        m.submodules.mem = mem = Memory(shape=elem, depth=N, init=[])
-        wr = mem.write_port()
-        rd = mem.read_port()
+        m.submodules.mem = mem = BankedMemory(width=elem.size, depth=N)
+        rd_data = data.View(elem, mem.r_data)
 
         def inc(v):
             return Mux(v >= N - B, v + B - N, v + B) if N > B else v
@@ -240,8 +244,8 @@ class FoldedFilter(wiring.Component):
 
         take = Signal(name="take")
         m.d.comb += [take.eq(self.i.valid & free), self.i.ready.eq(en & free)]
-        m.d.comb += [wr.addr.eq(ibase + ib), wr.data.eq(self.i.payload.data),
-                     wr.en.eq(en & take)]
+        m.d.comb += [mem.w_addr.eq(ibase + ib), mem.w_data.eq(self.i.payload.data),
+                     mem.w_en.eq(en & take)]
         i_end = Signal(name="i_end")
         m.d.comb += i_end.eq(take & (ia == A - 1) & (ib == B - 1))
         with dp.If(take):
@@ -300,8 +304,8 @@ class FoldedFilter(wiring.Component):
             base.eq(Mux(j == 0, cbase, Mux(j[0], lo_base, hi_base))),
             # lo: the pair k + 1 (k counts the pairs begun); hi: the pair k
             inside.eq(Mux(j == 0, 1, Mux(j[0], k < lo_lim, k <= hi_lim))),
-            rd.addr.eq(base + cb),
-            rd.en.eq(en),
+            mem.r_addr.eq(base + cb),
+            mem.en.eq(en),
         ]
         # Framing of the output, kept with its last read.
         o_last = Signal(name="o_last")
@@ -310,16 +314,17 @@ class FoldedFilter(wiring.Component):
         with dp.If(o_last):
             dp.d.sync += [meta[0].eq(c_sof), meta[1].eq(c_eol)]
 
-        # --- S1: the element arrives (the block RAM's read data registered once more in
-        # fabric, so no logic follows the RAM's output directly); pre-adders -----------
-        v1 = delay(dp, reading, 2, name="v1")
-        kind1 = delay(dp, kind, 2, name="kind1")
-        k1 = delay(dp, k + Mux(kind == _L, 1, 0), 2, name="k1")   # the pair of the read
-        in1 = delay(dp, inside, 2, name="in1")
+        # --- S1: the element arrives (each block RAM's read data registered, the banks'
+        # registers selected and registered once more: no logic between a block RAM's
+        # output and its register); pre-adders ------------------------------------------
+        v1 = delay(dp, reading, _READ, name="v1")
+        kind1 = delay(dp, kind, _READ, name="kind1")
+        k1 = delay(dp, k + Mux(kind == _L, 1, 0), _READ, name="k1")   # the pair of the read
+        in1 = delay(dp, inside, _READ, name="in1")
 
         x = [Signal(code, name=f"x{q}") for q in range(nsig)]
         for q in range(nsig):
-            m.d.comb += x[q].eq(Mux(in1, delay(dp, rd.data[q], 1, name=f"rq{q}"), 0))
+            m.d.comb += x[q].eq(Mux(in1, delay(dp, rd_data[q], 1, name=f"rq{q}"), 0))
         opnd = signed(code.width + 1)
         op2 = Signal(2, name="op2")
         k2 = Signal(range(r + 1), name="k2")
@@ -382,23 +387,30 @@ class FoldedFilter(wiring.Component):
         meta4 = meta
         accs = {}
         if share:
-            # Signal 2p + 1 one cycle behind signal 2p, on their shared multiplier.
+            # Signal 2p + 1 one cycle behind signal 2p, on their shared multiplier.  The
+            # multiplexed operands are registered (the DSP48E1's A/B registers), so this
+            # path is a cycle longer than the others: S3 operands, S4 M, S5 P, S6 sums.
             op2d = delay(dp, op2, 1, name="op2d")
-            op4d = delay(dp, op2d, 2, name="op4d")
-            k4d = delay(dp, k2, 3, name="k4d")
+            op5 = delay(dp, op2, 3, name="op5")
+            op5d = delay(dp, op2d, 3, name="op5d")
+            k5d = delay(dp, k2, 4, name="k5d")
             coefd = delay(dp, coef2[0], 1, name="coef2d")
             act2 = (op2 == _CENTRE) | (op2 == _SUM)
-            done5 = delay(dp, (op4d == _SUM) & (k4d == r), 1, name="done5")
+            done5 = delay(dp, (op5d == _SUM) & (k5d == r), 1, name="done6")
             for q in range(0, nsig, 2):
                 pair = q + 1 < nsig
-                p3 = Signal(acc_shape, name=f"p{q}_0")
+                a3 = Signal(opnd, name=f"a{q}_0")
+                b3 = Signal(signed(coef_w), name=f"b{q}_0")
                 if pair:
                     o2d = delay(dp, opnd2[q + 1], 1, name=f"ad{q + 1}d")
-                    dp.d.sync += p3.eq(Mux(act2, opnd2[q], o2d) * Mux(act2, coef2[0], coefd))
+                    dp.d.sync += [a3.eq(Mux(act2, opnd2[q], o2d)),
+                                  b3.eq(Mux(act2, coef2[0], coefd))]
                 else:
-                    dp.d.sync += p3.eq(opnd2[q] * coef2[0])
+                    dp.d.sync += [a3.eq(opnd2[q]), b3.eq(coef2[0])]
+                p3 = Signal(acc_shape, name=f"p{q}_0")
+                dp.d.sync += p3.eq(a3 * b3)
                 p4 = delay(dp, p3, 1, name=f"pp{q}_0")
-                for qq, o in ((q, op4), (q + 1, op4d))[:2 if pair else 1]:
+                for qq, o in ((q, op5), (q + 1, op5d))[:2 if pair else 1]:
                     a_s = Signal(acc_shape, name=f"acc{qq}_0")
                     with dp.If((o == _CENTRE) | (o == _SUM)):
                         dp.d.sync += a_s.eq(Mux(o == _CENTRE, 0, a_s) + p4)

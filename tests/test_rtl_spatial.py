@@ -24,6 +24,7 @@ import pytest
 
 from tauflow.model import fixed, fixedpoint
 from tauflow.model.config import DEFAULT, small_config
+from tauflow.rtl.bram import slices
 from tauflow.rtl.layouts import energy_layout, shape_of, temporal_layout
 from tauflow.rtl.folded import (FoldedFilter, FoldedSpatialEnergy, combine_period,
                                 combine_plan, spatial_stage)
@@ -212,6 +213,18 @@ def test_folded_amaranth_small(stall, cycles):
     re, im = random_temporal(cfg, 3, h, w, seed=20 + cycles)
     out, _ = run_amaranth(FoldedSpatialEnergy(cfg=cfg, width=w, height=h, cycles=cycles),
                           re, im, stall=stall, seed=5, drain=600)
+    check(out, re, im, cfg)
+
+
+def test_folded_amaranth_banked_line_memory():
+    """Line memories more than one block RAM deep (9 lines of 128 elements: banks of
+    1024 temporal words, rtl/bram.py), both channels, under random stalls."""
+    cfg, w, h = small_config(), 128, 3
+    elem = _signals(cfg)[1] * shape_of(cfg.fx.temporal).width
+    assert len(slices(elem, cfg.ns * w)) == 1 and cfg.ns * w > slices(elem, cfg.ns * w)[0][1]
+    re, im = random_temporal(cfg, 2, h, w, seed=9)
+    out, _ = run_amaranth(FoldedSpatialEnergy(cfg=cfg, width=w, height=h), re, im,
+                          stall="random", seed=4, drain=600)
     check(out, re, im, cfg)
 
 

@@ -177,29 +177,33 @@ def test_dsp_and_bram_registers(tmp_path):
                                      "fabric_reg": 1, "unregistered": 1}
 
 
-@pytest.mark.parametrize("kind,axis,share", [("gabor", "y", False), ("gauss", "y", False),
-                                             ("gauss", "y", True)])
-def test_folded_filter_registers(tmp_path, kind, axis, share):
+@pytest.mark.parametrize("kind,axis,share,width", [
+    ("gabor", "y", False, 16), ("gauss", "y", False, 16), ("gauss", "y", True, 16),
+    pytest.param("gabor", "y", False, 128, id="gabor-y-banked")])
+def test_folded_filter_registers(tmp_path, kind, axis, share, width):
     """The spatial stage's folded filters (small configuration), synthesised: every
     filter multiplier and every Gabor energy squarer (one per combiner lane) is fully
-    pipelined (operands, M and P registers; the shared Gauss's is fed through its
-    operand multiplexer, so its A/B registers stay in fabric); every block RAM read is
-    registered before any logic."""
+    pipelined (operands, M and P registers; the shared Gauss's operands registered after
+    their multiplexer); every block RAM read is
+    registered before any logic, also where the line memory is several block RAMs deep
+    (``width`` 128: 1,152 words of 36 bits, which Yosys alone would cascade through
+    multiplexers; rtl/bram.py banks them)."""
     from tauflow.model.config import small_config
     from tauflow.rtl.folded import FoldedFilter, combine_plan
     from tauflow.rtl.layouts import shape_of
     cfg = small_config()
     code = shape_of(cfg.fx.spatial_mid if kind == "gabor" else cfg.fx.temporal)
-    f = FoldedFilter(cfg=cfg, axis=axis, kind=kind, code=code, width=16, height=8,
+    f = FoldedFilter(cfg=cfg, axis=axis, kind=kind, code=code, width=width, height=8,
                      share=share)
     res = synthesis.synthesize(rtlil.convert(f, name="top", emit_src=False), top="top",
-                               name=f"folded-{kind}", cache=tmp_path,
+                               name=f"folded-{kind}-{width}", cache=tmp_path,
                                script=synthesis.SCRIPT_NARROW_MUX)
     d, b = res["timing"]["dsp"], res["timing"]["bram"]
     squarers = combine_plan(cfg, f.period)[0] if kind == "gabor" else 0
     assert d["count"] > squarers
     assert d["preg"] == d["mreg"] == d["count"]
-    assert d["fully_pipelined"] == d["count"] - (1 if share else 0)
+    assert d["fully_pipelined"] == d["count"]
+    assert b["count"] >= (2 if width == 128 else 1)
     assert b["unregistered"] == 0 and b["do_reg"] + b["fabric_reg"] == b["ports_used"]
 
 
