@@ -346,7 +346,7 @@ def main(argv=None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("what", nargs="?", default="report", choices=["report", "sweep", "throughput"],
                    help="report (default), sweep, or throughput: simulate each of --builds at "
-                        "its target size only (no synthesis)")
+                        "its target size only (no synthesis; writes throughput.json)")
     p.add_argument("--out", default="build/report",
                    help="output folder (default build/report, under the current folder)")
     p.add_argument("--synth", choices=["stages", "full"], default=DEFAULT_ROUTE,
@@ -377,15 +377,19 @@ def main(argv=None) -> int:
             from tauflow.model.forest import load_default
             from tauflow.rtl.pipeline import BUILDS
             forest = load_default(DEFAULT)
+            runs = {}
             for n in (x for x in a.builds.split(",") if x):
                 b = BUILDS[n]
                 w, h = b.target.width, b.target.height
-                r = simulate(DEFAULT, forest, b, w, h, frames=a.frames)
+                r = runs[n] = simulate(DEFAULT, forest, b, w, h, frames=a.frames)
                 cpf = sum(r["cycles_per_frame"]) / len(r["cycles_per_frame"])
                 print(f"build {n} {w}x{h}: {r['cycles_per_pixel']:.3f} cycles/pixel over "
                       f"{len(r['cycles_per_frame'])} whole frames ({a.frames} simulated), "
                       f"{b.clock_mhz * 1e6 / cpf:.1f} fps at {b.clock_mhz:g} MHz (target "
                       f"{b.target.fps:g}); latency {r['latency_cycles']:,} cycles")
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "throughput.json").write_text(json.dumps(runs, indent=1))
+            print(f"{out}/throughput.json")
         elif a.what == "sweep":
             from tauflow.model.evaluate import EVAL_IMAGES
             imgs = list(EVAL_IMAGES[: a.images]) if a.images else None
