@@ -69,8 +69,10 @@ write_json -selected netlist.json
 SCRIPT_NARROW_MUX = SCRIPT.replace(" -widemux 5", "")
 
 #: Parts of :func:`synthesize_core` (by the short name it logs) synthesised with
-#: :data:`SCRIPT_NARROW_MUX`.
-NARROW_MUX_PARTS = re.compile(r"^spatial\.[hv]_(gauss|gabor)$")
+#: :data:`SCRIPT_NARROW_MUX`: the banks, and where a bank is split into parts its lanes
+#: and its glue (the fast build's vertical Gabor bank's glue, four lanes' outputs
+#: selected, had not left techmap after 9 minutes with ``-widemux``).
+NARROW_MUX_PARTS = re.compile(r"^spatial\.[hv]_(gauss|gabor)(\.lane\d+|/glue)?$")
 
 
 def parse_stat(text: str) -> dict[str, int]:
