@@ -96,6 +96,11 @@ MUTANTS: tuple[Mutant, ...] = (
            "le.eq(Cat(*(d <= v for v in b[:-1])))", "le.eq(Cat(*(d < v for v in b[:-1])))",
            ("tests/test_rtl_ttc.py::test_ttc_lut",),
            "a smoothed divergence equal to a table boundary takes the boundary's code"),
+    Mutant("bram-bank-select-early", "rtl/bram.py",
+           "outs.append(Array(regs)[sel[1]])", "outs.append(Array(regs)[sel[0]])",
+           ("tests/test_rtl_bram.py::test_banked_memory_reads",
+            "tests/test_rtl_spatial.py::test_folded_amaranth_banked_line_memory"),
+           "a banked line memory selects the bank of the read its registers hold"),
 )
 
 
