@@ -47,8 +47,9 @@ class SymmetricFir(wiring.Component):
     ``T`` remaining products of all outputs are spread over ``mults`` multipliers, each
     doing ``cycles = ceil(T / mults)`` of them per window, one per cycle; a window is
     held on the input (``i.ready`` low) for ``cycles`` cycles.  Every multiplier has
-    registered inputs and a registered product; per-multiplier partial sums meet in a
-    registered adder tree.  Accumulators are exact (their width follows from the taps
+    registered inputs and its product registered twice (a DSP48E1's A/B, M and P
+    registers: fully pipelined); per-multiplier partial sums meet in a registered adder
+    tree.  Accumulators are exact (their width follows from the taps
     and the input shape).
 
     Throughput: ``cycles`` cycles per window.
@@ -76,7 +77,7 @@ class SymmetricFir(wiring.Component):
     i : In(stream.Signature(window_layout(ArrayLayout(shape, channels), size)))
         Windows.
     o : Out(stream.Signature(element_layout(ArrayLayout(shape_of(fmt), len(outputs)))))
-        Outputs, with the window's framing bits.  Latency: valid ``4 + ceil(log2(mults))``
+        Outputs, with the window's framing bits.  Latency: valid ``5 + ceil(log2(mults))``
         cycles after the window is taken.
     """
 
@@ -112,7 +113,7 @@ class SymmetricFir(wiring.Component):
     @property
     def latency(self) -> int:
         """Cycles from taking a window to its output beat being valid."""
-        return 4 + math.ceil(math.log2(len(self._lanes)))
+        return 5 + math.ceil(math.log2(len(self._lanes)))
 
     def elaborate(self, platform):
         m = Module()
@@ -131,15 +132,16 @@ class SymmetricFir(wiring.Component):
                 dp.d.sync += slot.eq(Mux(last, 0, slot + 1))
         m.d.comb += self.i.ready.eq(en & last)
 
-        # Stage 1: operands (pre-added pair, coefficient); stage 2: product; stage 3:
+        # Stage 1: operands (pre-added pair, coefficient); stage 2: product (M); stage 3:
+        # the product registered again (the DSP48E1's P register); stage 4:
         # per-multiplier accumulators, one per output.
         v1, first1, last1 = Signal(), Signal(), Signal()
         sof1, eol1 = Signal(), Signal()
         dp.d.sync += [v1.eq(self.i.valid), first1.eq(slot == 0), last1.eq(last),
                       sof1.eq(self.i.payload.sof), eol1.eq(self.i.payload.eol)]
-        v2, first2, last2 = delay(dp, v1, 1, name="v2"), delay(dp, first1, 1, name="f2"), \
-            delay(dp, last1, 1, name="l2")
-        sof2, eol2 = delay(dp, sof1, 1, name="sof2"), delay(dp, eol1, 1, name="eol2")
+        v2, first2, last2 = delay(dp, v1, 2, name="v2"), delay(dp, first1, 2, name="f2"), \
+            delay(dp, last1, 2, name="l2")
+        sof2, eol2 = delay(dp, sof1, 2, name="sof2"), delay(dp, eol1, 2, name="eol2")
 
         accs = [[] for _ in range(self._n_out)]
         for li, lane in enumerate(self._lanes):
@@ -154,9 +156,10 @@ class SymmetricFir(wiring.Component):
                                       b.eq(q), sel1.eq(o)]
                 with dp.Default():
                     dp.d.sync += [a.eq(0), b.eq(0), sel1.eq(0)]
-            p = Signal(self._acc_shape, name=f"p{li}")
-            dp.d.sync += p.eq(a * b)
-            sel2 = delay(dp, sel1, 1, name=f"sel2_{li}")
+            m_ = Signal(self._acc_shape, name=f"m{li}")
+            dp.d.sync += m_.eq(a * b)
+            p = delay(dp, m_, 1, name=f"p{li}")
+            sel2 = delay(dp, sel1, 2, name=f"sel2_{li}")
             for o in range(self._n_out):
                 acc = Signal(self._acc_shape, name=f"acc{li}_{o}")
                 with dp.If(v2):

@@ -10,7 +10,7 @@ from amaranth.lib.wiring import In, Out
 from tauflow.model import fixed
 from tauflow.model.config import Config
 
-from .arith import round_shift, saturate
+from .arith import delay, round_shift, saturate
 from .layouts import div2_layout, div2_shape, div_s_layout
 from .column_sum import ColumnSum
 from .row_sum import RowSum
@@ -28,8 +28,9 @@ class Smooth(wiring.Component):
     delay line), exact.  ``valid = n*n - count <= cfg.max_invalid``; ``div_s =
     saturate(round_shift(S * R[count - first], shifts["div"]), cfg.fx.div)`` with
     ``(first, R) = fixed.recip_table(cfg)`` in a :class:`~amaranth.lib.memory.Memory`
-    (read port latency 1), 0 where invalid.  One multiplier, registered inputs (the
-    sum register and the table's read register) and product.
+    (read port latency 1), 0 where invalid.  One multiplier, fully pipelined: its
+    operands registered (the sum, and the table's read data in a register of its own),
+    its product registered twice.
 
     Cycles per pixel: 1 (plus ``n // 2`` padding lines per frame and ``n // 2`` padding
     columns per line).
@@ -47,7 +48,7 @@ class Smooth(wiring.Component):
     o : Out(stream.Signature(div_s_layout(cfg)))
         ``div_s`` (``cfg.fx.div``, signed Q5.18 per frame, 0 where invalid) and
         ``valid``.  Latency (:meth:`min_latency`): without stalls, the output transfer
-        of pixel ``(y, x)`` comes 6 cycles after the input transfer of
+        of pixel ``(y, x)`` comes 8 cycles after the input transfer of
         ``(y + n // 2, x + n // 2)`` (zeros are generated past the frame's edge).
     """
 
@@ -60,8 +61,9 @@ class Smooth(wiring.Component):
 
     @staticmethod
     def min_latency(cfg: Config) -> int:
-        """Column sum 2, row sum 1, reciprocal and product 3 cycles."""
-        return 6
+        """Column sum 2, row sum 1; the reciprocal's read, the operands, the product
+        and its second register, and the output: 5 cycles."""
+        return 8
 
     def elaborate(self, platform):
         m = Module()
@@ -98,10 +100,15 @@ class Smooth(wiring.Component):
         dp.d.sync += [s1.eq(s_in), v1.eq(rows.o.valid),
                       ok1.eq(count >= n * n - cfg.max_invalid),
                       sof1.eq(rows.o.payload.sof), eol1.eq(rows.o.payload.eol)]
-        prod = s1 * rd.data
-        p = Signal(prod.shape())
-        v2, ok2, sof2, eol2 = Signal(), Signal(), Signal(), Signal()
-        dp.d.sync += [p.eq(prod), v2.eq(v1), ok2.eq(ok1), sof2.eq(sof1), eol2.eq(eol1)]
+        # The multiplier's operands registered (the table's read data into a register and
+        # nothing else: the block RAM's output register), its product twice (M and P).
+        a2, b2 = Signal.like(s1), Signal.like(rd.data)
+        dp.d.sync += [a2.eq(s1), b2.eq(rd.data)]
+        m3 = Signal((a2 * b2).shape())
+        dp.d.sync += m3.eq(a2 * b2)
+        p = delay(dp, m3, 1, name="p4")
+        v2, ok2, sof2, eol2 = (delay(dp, x, 3, name=n + "4") for x, n in
+                               ((v1, "v"), (ok1, "ok"), (sof1, "sof"), (eol1, "eol")))
         fmt = cfg.fx.div
         dp.d.sync += [
             self.o.valid.eq(v2),
