@@ -18,6 +18,9 @@ from .layouts import energy_layout, forest_in_layout, shape_of
 
 __all__ = ["Features", "features_plan", "leading_one"]
 
+#: Cycles of a log unit, from its operand's register to the log's.
+_LOG_CYCLES = 4
+
 
 def leading_one(x):
     """``(any, position)`` of the highest set bit of ``x``: a balanced tree of
@@ -132,7 +135,7 @@ class Features(wiring.Component):
     @property
     def latency(self) -> int:
         """Cycles from the input transfer (the beat's last cycle on ``i``) to ``o.valid``."""
-        return self.levels + 7
+        return self.levels + _LOG_CYCLES + 5
 
     def elaborate(self, platform):
         m = Module()
@@ -161,26 +164,29 @@ class Features(wiring.Component):
         srcs = (self.i.payload.ex, self.i.payload.ey)
 
         def log_unit(x, name):
-            """Registered log2_fixed of ``x`` (valid 3 cycles after ``x``)."""
+            """Registered log2_fixed of ``x`` (valid :data:`_LOG_CYCLES` = 4 cycles after
+            ``x``): the leading one, the mantissa shifted up (registered apart, so the
+            shifter and the table's address logic are separate paths), the table, the
+            sum."""
             w = len(x)
             _, pos = leading_one(x)
             p2 = Signal(range(w), name=f"{name}_p")
             sh2 = Signal(range(w), name=f"{name}_sh")
             x2 = Signal(len(x), name=f"{name}_x")
             dp.d.sync += [p2.eq(pos), sh2.eq(w - 1 - pos), x2.eq(x)]
+            norm = Signal(k_m, name=f"{name}_norm")
+            dp.d.sync += norm.eq((x2 << sh2)[w - 1 - k_m:w - 1])
             rom = Memory(shape=unsigned(max(table).bit_length()), depth=len(table),
                          init=table)
             m.submodules[f"{name}_rom"] = rom
             rd = rom.read_port()
-            norm = Signal(w, name=f"{name}_norm")
-            m.d.comb += [norm.eq(x2 << sh2), rd.addr.eq(norm[w - 1 - k_m:w - 1]),
-                         rd.en.eq(en)]
-            p3 = delay(dp, p2, 1, name=f"{name}_p3")
+            m.d.comb += [rd.addr.eq(norm), rd.en.eq(en)]
+            p4 = delay(dp, p2, 2, name=f"{name}_p4")
             lg = Signal(log_shape, name=f"{name}_log")
-            dp.d.sync += lg.eq((p3 << frac) + rd.data)
+            dp.d.sync += lg.eq((p4 << frac) + rd.data)
             return lg
 
-        # Log units: slot t takes its energy; its log is written 4 cycles later.
+        # Log units: slot t takes its energy; its log is written 5 cycles later.
         n_items = 2 * nf
         logs = [Signal(log_shape, name=f"L{k}") for k in range(n_items)] if use_log else []
         raws = [Signal(shape_of(fx.feature), name=f"R{k}") for k in range(n_items)] if raw \
@@ -205,8 +211,8 @@ class Features(wiring.Component):
                 with dp.If(v1 & (ch1 == ch)):
                     dp.d.sync += tot.eq(Mux(first1, 0, tot) + x1)
                 partial[ch].append(tot)
-            v4 = delay(dp, v1, 3, name=f"v4_{li}")
-            k4 = delay(dp, k1, 3, name=f"k4_{li}")
+            v4 = delay(dp, v1, _LOG_CYCLES, name=f"v4_{li}")
+            k4 = delay(dp, k1, _LOG_CYCLES, name=f"k4_{li}")
             if use_log:
                 lg = log_unit(x1, f"lu{li}")
                 with dp.If(v4):
@@ -218,15 +224,15 @@ class Features(wiring.Component):
                 r3 = Signal(shape_of(fx.feature), name=f"r3_{li}")
                 x2 = delay(dp, x1, 1, name=f"xr2_{li}")
                 dp.d.sync += r3.eq(saturate(x2 >> fx.raw_shift, fx.feature))
-                r4 = delay(dp, r3, 1, name=f"r4_{li}")
+                r4 = delay(dp, r3, _LOG_CYCLES - 2, name=f"r4_{li}")
                 with dp.If(v4):
                     with dp.Switch(k4):
                         for k, (ch, e) in enumerate(lane):
                             with dp.Case(k):
                                 dp.d.sync += raws[ch * nf + e].eq(r4)
 
-        # The bank: all logs of the pixel are in place 5 cycles after its last slot.
-        cap = delay(dp, done, 5, name="cap")
+        # The bank: all logs of the pixel are in place 6 cycles after its last slot.
+        cap = delay(dp, done, _LOG_CYCLES + 2, name="cap")
         bank = []
         for k, s in enumerate(logs + raws):
             b = Signal(s.shape(), name=f"bank_{s.name}")
@@ -250,12 +256,15 @@ class Features(wiring.Component):
             tot = delay(dp, tot, levels - lv + 1, name=f"total{ch}_r")
             ok = Signal(name=f"ok{ch}")
             dp.d.sync += ok.eq(tot >= thr)
-            oks.append(delay(dp, ok, 2, name=f"ok{ch}_d"))
+            oks.append(delay(dp, ok, _LOG_CYCLES, name=f"ok{ch}_d"))
             if use_log:
                 ltot.append(log_unit(tot, f"lt{ch}"))
 
-        fin = delay(dp, done, levels + 6, name="fin")
-        meta = [delay(dp, s, levels + 6, name=n)
+        # The words (differences of logs) are registered, then saturated into the output
+        # register: two stages, so no subtraction and saturation share a path.
+        diff = delay(dp, done, levels + _LOG_CYCLES + 3, name="diff")
+        fin = delay(dp, diff, 1, name="fin")
+        meta = [delay(dp, s, levels + _LOG_CYCLES + 4, name=n)
                 for s, n in ((self.i.payload.sof, "sof"), (self.i.payload.eol, "eol"))]
         c, nfs = cfg.ft_count, len(cfg.fs)
         own = []
@@ -275,8 +284,17 @@ class Features(wiring.Component):
             own.append(words)
         outs = ((self.o.payload.feat_x, own[0] + (own[1] if cfg.cross_channel else [])),
                 (self.o.payload.feat_y, own[1] + (own[0] if cfg.cross_channel else [])))
+        held = []
+        for pi, (port, words) in enumerate(outs):
+            regs = []
+            for k, v in enumerate(words):
+                r = Signal(v.shape(), name=f"w{pi}_{k}")
+                with dp.If(diff):
+                    dp.d.sync += r.eq(v)
+                regs.append(r)
+            held.append((port, regs))
         with dp.If(fin):
-            for port, words in outs:
+            for port, words in held:
                 for k, v in enumerate(words):
                     dp.d.sync += port[k].eq(saturate(v, fx.feature))
             dp.d.sync += [self.o.payload.ok_x.eq(oks[0]), self.o.payload.ok_y.eq(oks[1]),

@@ -151,6 +151,19 @@ def test_features_amaranth(config, cycles, stall):
     check(out, e, cfg)
 
 
+@pytest.mark.parametrize("config", ["small", "small-raw"])
+@pytest.mark.parametrize("cycles", [1, 3, 60])
+def test_features_amaranth_latency(config, cycles):
+    """Without stalls every pixel's output is valid :attr:`Features.latency` cycles after
+    its input transfer, as documented."""
+    cfg = CONFIGS[config]
+    e = random_energies(cfg, 6, seed=cycles)
+    dut = Features(cfg=cfg, cycles=cycles)
+    check(run_amaranth(dut, e), e, cfg)
+    t_in, t_out = rtl_bench.run_stream.last_cycles
+    assert (t_out - t_in == dut.latency).all(), (t_out - t_in, dut.latency)
+
+
 def test_features_amaranth_spatial_energies():
     cfg = small_config()
     re, im = random_temporal(cfg, 1, 4, 5, seed=3)
