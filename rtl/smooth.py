@@ -48,7 +48,7 @@ class Smooth(wiring.Component):
     o : Out(stream.Signature(div_s_layout(cfg)))
         ``div_s`` (``cfg.fx.div``, signed Q5.18 per frame, 0 where invalid) and
         ``valid``.  Latency (:meth:`min_latency`): without stalls, the output transfer
-        of pixel ``(y, x)`` comes 8 cycles after the input transfer of
+        of pixel ``(y, x)`` comes 9 cycles after the input transfer of
         ``(y + n // 2, x + n // 2)`` (zeros are generated past the frame's edge).
     """
 
@@ -61,9 +61,9 @@ class Smooth(wiring.Component):
 
     @staticmethod
     def min_latency(cfg: Config) -> int:
-        """Column sum 2, row sum 1; the reciprocal's read, the operands, the product
-        and its second register, and the output: 5 cycles."""
-        return 8
+        """Column sum 2, row sum 1; the table index, the table's read, the operands,
+        the product and its second register, and the output: 6 cycles."""
+        return 9
 
     def elaborate(self, platform):
         m = Module()
@@ -91,23 +91,27 @@ class Smooth(wiring.Component):
         en = Signal()
         m.d.comb += [en.eq(~self.o.valid | self.o.ready), rows.o.ready.eq(en)]
         s_in, count = rows.o.payload.data.d, rows.o.payload.data.ok
-        index = Mux(count < first, 0, count - first)
-        m.d.comb += [rd.addr.eq(index), rd.en.eq(en)]
 
         dp = Module()
+        # Stage 1: the table index registered (its subtraction and the table's decoding
+        # are separate paths); stage 2: the table read; stage 3: the multiplier's
+        # operands registered (the table's read data into a register and nothing else);
+        # stages 4, 5: its product, registered twice (M and P); stage 6: the output.
+        index = Signal(range(len(recip)), name="index")
         s1 = Signal.like(s_in)
         v1, ok1, sof1, eol1 = Signal(), Signal(), Signal(), Signal()
-        dp.d.sync += [s1.eq(s_in), v1.eq(rows.o.valid),
+        dp.d.sync += [index.eq(Mux(count < first, 0, count - first)),
+                      s1.eq(s_in), v1.eq(rows.o.valid),
                       ok1.eq(count >= n * n - cfg.max_invalid),
                       sof1.eq(rows.o.payload.sof), eol1.eq(rows.o.payload.eol)]
-        # The multiplier's operands registered (the table's read data into a register and
-        # nothing else: the block RAM's output register), its product twice (M and P).
+        m.d.comb += [rd.addr.eq(index), rd.en.eq(en)]
+        s2 = delay(dp, s1, 1, name="s2")
         a2, b2 = Signal.like(s1), Signal.like(rd.data)
-        dp.d.sync += [a2.eq(s1), b2.eq(rd.data)]
+        dp.d.sync += [a2.eq(s2), b2.eq(rd.data)]
         m3 = Signal((a2 * b2).shape())
         dp.d.sync += m3.eq(a2 * b2)
         p = delay(dp, m3, 1, name="p4")
-        v2, ok2, sof2, eol2 = (delay(dp, x, 3, name=n + "4") for x, n in
+        v2, ok2, sof2, eol2 = (delay(dp, x, 4, name=n + "5") for x, n in
                                ((v1, "v"), (ok1, "ok"), (sof1, "sof"), (eol1, "eol")))
         fmt = cfg.fx.div
         dp.d.sync += [
