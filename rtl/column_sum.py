@@ -21,9 +21,10 @@ class ColumnSum(wiring.Component):
     ``e`` zero outside the frame.  Two memories, each read one cycle before it is
     written at the same address: the last ``size`` rows of elements, as a circular
     buffer of ``size * width`` words (the oldest row is overwritten by the newest), and
-    one column sum ``V`` per column (``width`` words).  Read latency 1 on both.  The
-    frame is walked by a :class:`~.raster.RasterScan` with ``pad_rows = r`` (buffered:
-    the memories are read in the step's cycle): the ``r`` rows below the frame are
+    one column sum ``V`` per column (``width`` words).  Read latency 1 on both, and
+    each read registered before use (the block RAM's output register).  The frame is
+    walked by a :class:`~.raster.RasterScan` with ``pad_rows = r`` (``buffered=2``: the
+    memories are read in the step's cycle): the ``r`` rows below the frame are
     generated without input at the end of each frame.  Framing is regenerated from the
     frame size.
 
@@ -37,7 +38,7 @@ class ColumnSum(wiring.Component):
     elem : data.StructLayout
         Fields to sum.
     width, height : int
-        Frame size (``width >= 2``, as for :class:`~.line_window.LineWindow`).
+        Frame size (``width >= 3``, as for :class:`~.line_window.LineWindow`).
 
     Attributes
     ----------
@@ -45,16 +46,17 @@ class ColumnSum(wiring.Component):
         Elements in raster order.
     o : Out(stream.Signature(element_layout(ColumnSum.sum_layout(elem, size))))
         The sums down the columns (:func:`~.arith.sum_layout`).  Latency: the beat of
-        ``(y, x)`` is valid 2 cycles after the input beat of ``(y + r, x)`` is taken
+        ``(y, x)`` is valid 3 cycles after the input beat of ``(y + r, x)`` is taken
         (or generated below the frame).
     """
 
     def __init__(self, *, size: int, elem: data.StructLayout, width: int, height: int):
         self._size, self._elem, self._width, self._height = size, elem, width, height
-        # Width 2 at least: a column's reads must follow its writes a row earlier.
+        # Width 3 at least: a column's reads must follow its writes a row earlier (the
+        # write leaves with the beat two steps after the read).
         super().__init__(window_signature(size=size, elem=elem, width=width, height=height,
                                           o=element_layout(sum_layout(elem, size)),
-                                          min_width=2))
+                                          min_width=3))
 
     sum_layout = staticmethod(sum_layout)
 
@@ -69,7 +71,7 @@ class ColumnSum(wiring.Component):
         cols_rd, cols_wr = cols.read_port(), cols.write_port()
 
         m.submodules.scan = scan = RasterScan(elem=elem, width=w, height=h, pad_rows=n // 2,
-                                              buffered=True)
+                                              buffered=2)
         wiring.connect(m, wiring.flipped(self.i), scan.i)
         b = scan.o.payload
         b_moves = scan.o.valid & scan.o.ready
@@ -85,18 +87,24 @@ class ColumnSum(wiring.Component):
             rows_rd.addr.eq(addr), rows_rd.en.eq(scan.step),
             cols_rd.addr.eq(scan.col), cols_rd.en.eq(scan.step),
         ]
+        a_first, a_old, a_addr = Signal(), Signal(), Signal(range(n * w))
         with m.If(scan.step):
             m.d.sync += [
-                b_first.eq(scan.row == 0),
-                b_old.eq(scan.row >= n),
-                b_addr.eq(addr),
+                a_first.eq(scan.row == 0),
+                a_old.eq(scan.row >= n),
+                a_addr.eq(addr),
                 addr.eq(Mux(addr == n * w - 1, 0, addr + 1)),
             ]
+        # Both reads registered as their step moves on: no logic after a memory's output.
+        q_rows, q_cols = Signal(elem), Signal(sums)
+        with m.If(scan.advance):
+            m.d.sync += [b_first.eq(a_first), b_old.eq(a_old), b_addr.eq(a_addr),
+                         q_rows.eq(rows_rd.data), q_cols.eq(cols_rd.data)]
 
         new = Signal(sums)
         for name, _ in elem:
-            prev = Mux(b_first, 0, cols_rd.data[name])
-            leaving = Mux(b_old, rows_rd.data[name], 0)
+            prev = Mux(b_first, 0, q_cols[name])
+            leaving = Mux(b_old, q_rows[name], 0)
             m.d.comb += new[name].eq(prev + b.data[name] - leaving)
         m.d.comb += [
             rows_wr.addr.eq(b_addr), rows_wr.en.eq(b_moves), rows_wr.data.eq(b.data),

@@ -40,13 +40,13 @@ class Divergence(wiring.Component):
     o : Out(stream.Signature(div2_layout(cfg)))
         ``div2`` (signed, flow codes, exact: ``2 div`` in units of ``2**-flow.frac``
         per frame) and ``ok``.  Latency: without stalls, the output transfer of pixel
-        ``(y, x)`` comes :attr:`LATENCY` = 4 cycles after the input transfer of
-        ``(y + 1, x + 1)`` (5 next to a padding step; zeros are generated past the
+        ``(y, x)`` comes :attr:`LATENCY` = 5 cycles after the input transfer of
+        ``(y + 1, x + 1)`` (6 next to a padding step; zeros are generated past the
         frame's edge).
     """
 
     #: Cycles from input ``(y + 1, x + 1)`` to output ``(y, x)``, no stalls.
-    LATENCY = 4
+    LATENCY = 5
 
     def __init__(self, *, cfg: Config, width: int, height: int):
         self._cfg, self._width, self._height = cfg, width, height

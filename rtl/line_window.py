@@ -20,11 +20,12 @@ class LineWindow(wiring.Component):
     (``r = size // 2``); rows outside the frame read as zero (the model's zero padding).
     The ``size - 1`` previous lines are kept in one :class:`~amaranth.lib.memory.Memory`
     of ``width`` words, each word the column's ``size - 1`` elements (one read port,
-    latency 1, and one write port on the same address one cycle later).
+    latency 1, its data registered before use (the block RAM's output register), and
+    one write port on the same address when the beat leaves).
 
     The output of row ``y`` needs input row ``y + r``: the frame is walked by a
-    :class:`~.raster.RasterScan` with ``pad_rows = r`` (buffered: the memory is read in
-    the step's cycle), which generates the ``r`` zero rows below the frame without input,
+    :class:`~.raster.RasterScan` with ``pad_rows = r`` (``buffered=2``: the memory is
+    read in the step's cycle), which generates the ``r`` zero rows below the frame without input,
     so a frame's last output beat leaves without waiting for the next frame.  Framing
     (``sof``, ``eol``) is regenerated from the frame size; the input's framing bits are
     not used.
@@ -40,8 +41,9 @@ class LineWindow(wiring.Component):
     elem : shape or layout
         One element.
     width, height : int
-        Frame size; ``width >= 2``, so that the memory's write of a column, one cycle
-        after its read, comes before the column is read again.
+        Frame size; ``width >= 3``, so that the memory's write of a column, as its beat
+        leaves (at most two steps after its read), comes before the column is read
+        again.
 
     Attributes
     ----------
@@ -49,15 +51,16 @@ class LineWindow(wiring.Component):
         Elements, one per pixel in raster order; not taken while the rows below the
         frame are generated.
     o : Out(stream.Signature(window_layout(elem, size)))
-        ``win[k]`` = row ``y - r + k``.  Latency: the beat of ``(y, x)`` is valid 2 cycles
+        ``win[k]`` = row ``y - r + k``.  Latency: the beat of ``(y, x)`` is valid 3 cycles
         after the input beat of ``(y + r, x)`` is taken (or generated, below the frame).
     """
 
     def __init__(self, *, size: int, elem, width: int, height: int):
         self._size, self._elem, self._width, self._height = size, elem, width, height
-        # Width 2 at least: a column's read must follow its write a row earlier.
+        # Width 3 at least: a column's read must follow its write a row earlier (the
+        # write leaves with the beat two steps after the read).
         super().__init__(window_signature(size=size, elem=elem, width=width, height=height,
-                                          o=window_layout(elem, size), min_width=2))
+                                          o=window_layout(elem, size), min_width=3))
 
     def elaborate(self, platform):
         m = Module()
@@ -71,14 +74,14 @@ class LineWindow(wiring.Component):
         wr = lines.write_port()
 
         m.submodules.scan = scan = RasterScan(elem=elem, width=w, height=h, pad_rows=r,
-                                              buffered=True)
+                                              buffered=2)
         wiring.connect(m, wiring.flipped(self.i), scan.i)
         b = scan.o.payload
         b_moves = scan.o.valid & scan.o.ready
 
         # Bit j: row t - j lies inside the frame (t = scan.row, the input row).
         inside = Signal(n, init=1)
-        b_inside = Signal(n)
+        a_inside, b_inside = Signal(n), Signal(n)
 
         m.d.comb += [
             scan.o.ready.eq(~b.emit | ~self.o.valid | self.o.ready),
@@ -86,15 +89,19 @@ class LineWindow(wiring.Component):
             rd.en.eq(scan.step),
         ]
         with m.If(scan.step):
-            m.d.sync += b_inside.eq(inside)
+            m.d.sync += a_inside.eq(inside)
             with m.If(scan.col == w - 1):
                 with m.If(scan.row == h + r - 1):
                     m.d.sync += inside.eq(1)
                 with m.Else():
                     m.d.sync += inside.eq(Cat(scan.row + 1 < h, inside[:-1]))
 
+        # The read registered as its step moves on: no logic after the memory's output.
+        q = Signal.like(Value.cast(rd.data))
+        with m.If(scan.advance):
+            m.d.sync += [b_inside.eq(a_inside), q.eq(Value.cast(rd.data))]
         new = Value.cast(b.data)
-        old = Value.cast(rd.data)
+        old = q
         ew = new.shape().width
         m.d.comb += [
             wr.addr.eq(b.col),

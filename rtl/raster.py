@@ -62,9 +62,12 @@ class RasterScan(wiring.Component):
         Frame size.
     pad_rows, pad_cols : int
         Zero rows generated below the frame, zero columns right of each line.
-    buffered : bool
-        ``o`` from a register (latency 1; for a stage reading a memory addressed by
-        :attr:`col` in the step's cycle) rather than the step itself (latency 0).
+    buffered : int
+        Registers between the step and ``o``: 0 (``o`` is the step itself, latency 0), 1
+        (latency 1; for a stage reading a memory addressed by :attr:`col` in the step's
+        cycle and using its read data with the beat) or 2 (latency 2: the same, with the
+        read data registered first, on :attr:`advance`, so that no logic follows the
+        memory's output before a register).
 
     Attributes
     ----------
@@ -77,26 +80,34 @@ class RasterScan(wiring.Component):
         ``buffered=False``, combinational (``o.valid`` is ``i.valid`` inside the frame,
         1 on fillers; the step is taken on ``o.valid & o.ready``); ``buffered=True``, the
         beat of the step taken in cycle ``k`` is on ``o`` from cycle ``k + 1``, and a
-        step is taken when that register is empty or its beat leaves.
+        step is taken when that register is empty or its beat leaves; ``buffered=2``,
+        from cycle ``k + 2`` at the earliest, through a first register that moves on
+        (:attr:`advance`) when the second is empty or its beat leaves.
     step : Out(1)
         A step is taken in this cycle.
+    advance : Out(1)
+        ``buffered=2``: the first register's beat moves into the second in this cycle
+        (register the step's memory read data here); 0 otherwise.
     row : Out(range(height + pad_rows))
     col : Out(range(width + pad_cols))
         Position of the step on offer (the scan's counters, 0 after reset).
     """
 
     def __init__(self, *, elem, width: int, height: int, pad_rows: int = 0,
-                 pad_cols: int = 0, buffered: bool = False):
+                 pad_cols: int = 0, buffered: int = 0):
         if width < 1 or height < 1:
             raise ValueError(f"empty frame: {width} x {height}")
+        if int(buffered) not in (0, 1, 2):
+            raise ValueError(f"buffered must be 0, 1 or 2 registers, got {buffered}")
         if pad_rows < 0 or pad_cols < 0:
             raise ValueError(f"padding must not be negative, got {pad_rows}, {pad_cols}")
         self._elem, self._width, self._height = elem, width, height
-        self._pad_rows, self._pad_cols, self._buffered = pad_rows, pad_cols, buffered
+        self._pad_rows, self._pad_cols, self._buffered = pad_rows, pad_cols, int(buffered)
         super().__init__({
             "i": In(stream.Signature(element_layout(elem))),
             "o": Out(stream.Signature(self.step_layout(elem, width + pad_cols))),
             "step": Out(1),
+            "advance": Out(1),
             "row": Out(range(height + pad_rows)),
             "col": Out(range(width + pad_cols)),
         })
@@ -140,7 +151,20 @@ class RasterScan(wiring.Component):
             beat.col.eq(col),
         ]
 
-        if self._buffered:
+        if self._buffered == 2:
+            first = Signal(self.o.payload.shape())
+            first_valid = Signal()
+            m.d.comb += self.advance.eq(first_valid & (~self.o.valid | self.o.ready))
+            free = ~first_valid | self.advance
+            with m.If(self.advance):
+                m.d.sync += [self.o.valid.eq(1), self.o.payload.eq(first)]
+            with m.Elif(self.o.ready):
+                m.d.sync += self.o.valid.eq(0)
+            with m.If(self.step):
+                m.d.sync += [first_valid.eq(1), first.eq(beat)]
+            with m.Elif(self.advance):
+                m.d.sync += first_valid.eq(0)
+        elif self._buffered:
             free = ~self.o.valid | self.o.ready
             with m.If(self.step):
                 m.d.sync += [self.o.valid.eq(1), self.o.payload.eq(beat)]

@@ -48,7 +48,7 @@ class Smooth(wiring.Component):
     o : Out(stream.Signature(div_s_layout(cfg)))
         ``div_s`` (``cfg.fx.div``, signed Q5.18 per frame, 0 where invalid) and
         ``valid``.  Latency (:meth:`min_latency`): without stalls, the output transfer
-        of pixel ``(y, x)`` comes 9 cycles after the input transfer of
+        of pixel ``(y, x)`` comes 10 cycles after the input transfer of
         ``(y + n // 2, x + n // 2)`` (zeros are generated past the frame's edge).
     """
 
@@ -61,9 +61,9 @@ class Smooth(wiring.Component):
 
     @staticmethod
     def min_latency(cfg: Config) -> int:
-        """Column sum 2, row sum 1; the table index, the table's read, the operands,
+        """Column sum 3, row sum 1; the table index, the table's read, the operands,
         the product and its second register, and the output: 6 cycles."""
-        return 9
+        return 10
 
     def elaborate(self, platform):
         m = Module()
