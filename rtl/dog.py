@@ -81,9 +81,9 @@ class DoG(wiring.Component):
     def min_latency(*, mults: int = 1) -> int:
         """Cycles from the input transfer of pixel ``(y + r, x + r)`` to the output
         transfer of ``(y, x)`` when input-bound (one cycle per pixel, no stalls):
-        line window 3, vertical FIR ``5 + ceil(log2(mults))``, FIFO 2, row window 1,
-        horizontal FIR ``5 + ceil(log2(mults))`` (:attr:`~.fir.SymmetricFir.latency`)."""
-        return 2 * (5 + max(mults - 1, 0).bit_length()) + 6
+        line window 3, vertical FIR ``6 + ceil(log2(mults))``, FIFO 2, row window 1,
+        horizontal FIR ``6 + ceil(log2(mults))`` (:attr:`~.fir.SymmetricFir.latency`)."""
+        return 2 * (6 + max(mults - 1, 0).bit_length()) + 6
 
     @property
     def cycles(self) -> int:

@@ -49,7 +49,8 @@ class SymmetricFir(wiring.Component):
     held on the input (``i.ready`` low) for ``cycles`` cycles.  Every multiplier has
     registered inputs and its product registered twice (a DSP48E1's A/B, M and P
     registers: fully pipelined); per-multiplier partial sums meet in a registered adder
-    tree.  Accumulators are exact (their width follows from the taps
+    tree, whose total is rounded into a register and saturated into the output
+    register.  Accumulators are exact (their width follows from the taps
     and the input shape).
 
     Throughput: ``cycles`` cycles per window.
@@ -77,7 +78,7 @@ class SymmetricFir(wiring.Component):
     i : In(stream.Signature(window_layout(ArrayLayout(shape, channels), size)))
         Windows.
     o : Out(stream.Signature(element_layout(ArrayLayout(shape_of(fmt), len(outputs)))))
-        Outputs, with the window's framing bits.  Latency: valid ``5 + ceil(log2(mults))``
+        Outputs, with the window's framing bits.  Latency: valid ``6 + ceil(log2(mults))``
         cycles after the window is taken.
     """
 
@@ -113,7 +114,7 @@ class SymmetricFir(wiring.Component):
     @property
     def latency(self) -> int:
         """Cycles from taking a window to its output beat being valid."""
-        return 5 + math.ceil(math.log2(len(self._lanes)))
+        return 6 + math.ceil(math.log2(len(self._lanes)))
 
     def elaborate(self, platform):
         m = Module()
@@ -178,14 +179,18 @@ class SymmetricFir(wiring.Component):
         for o in range(self._n_out):
             tot, levels = sum_tree(dp, accs[o], name=f"tree{o}")
             totals.append(tot)
-        vt = delay(dp, done3, levels, name="vt")
-        soft, eolt = delay(dp, sof3, levels, name="soft"), delay(dp, eol3, levels, name="eolt")
+        # The rounding registered, then the saturation into the output register: the
+        # rounding's carry chain and the limits' comparisons are separate paths.
+        vt = delay(dp, done3, levels + 1, name="vt")
+        soft, eolt = (delay(dp, sof3, levels + 1, name="soft"),
+                      delay(dp, eol3, levels + 1, name="eolt"))
 
         dp.d.sync += [self.o.valid.eq(vt), self.o.payload.sof.eq(soft),
                       self.o.payload.eol.eq(eolt)]
         for o, tot in enumerate(totals):
-            dp.d.sync += self.o.payload.data[o].eq(
-                saturate(round_shift(tot, self._shift), self._fmt))
+            rounded = round_shift(tot, self._shift)
+            r = Signal(rounded.shape(), name=f"round{o}")
+            dp.d.sync += [r.eq(rounded), self.o.payload.data[o].eq(saturate(r, self._fmt))]
 
         m.submodules.datapath = EnableInserter(en)(dp)
         return m

@@ -48,7 +48,7 @@ class Smooth(wiring.Component):
     o : Out(stream.Signature(div_s_layout(cfg)))
         ``div_s`` (``cfg.fx.div``, signed Q5.18 per frame, 0 where invalid) and
         ``valid``.  Latency (:meth:`min_latency`): without stalls, the output transfer
-        of pixel ``(y, x)`` comes 10 cycles after the input transfer of
+        of pixel ``(y, x)`` comes 11 cycles after the input transfer of
         ``(y + n // 2, x + n // 2)`` (zeros are generated past the frame's edge).
     """
 
@@ -62,8 +62,8 @@ class Smooth(wiring.Component):
     @staticmethod
     def min_latency(cfg: Config) -> int:
         """Column sum 3, row sum 1; the table index, the table's read, the operands,
-        the product and its second register, and the output: 6 cycles."""
-        return 10
+        the product and its second register, the rounding, and the output: 7 cycles."""
+        return 11
 
     def elaborate(self, platform):
         m = Module()
@@ -96,7 +96,8 @@ class Smooth(wiring.Component):
         # Stage 1: the table index registered (its subtraction and the table's decoding
         # are separate paths); stage 2: the table read; stage 3: the multiplier's
         # operands registered (the table's read data into a register and nothing else);
-        # stages 4, 5: its product, registered twice (M and P); stage 6: the output.
+        # stages 4, 5: its product, registered twice (M and P); stage 6: rounded; stage
+        # 7: saturated, the output.
         index = Signal(range(len(recip)), name="index")
         s1 = Signal.like(s_in)
         v1, ok1, sof1, eol1 = Signal(), Signal(), Signal(), Signal()
@@ -111,13 +112,16 @@ class Smooth(wiring.Component):
         m3 = Signal((a2 * b2).shape())
         dp.d.sync += m3.eq(a2 * b2)
         p = delay(dp, m3, 1, name="p4")
-        v2, ok2, sof2, eol2 = (delay(dp, x, 4, name=n + "5") for x, n in
+        # Stage 6: the product rounded into a register; then saturated into the output.
+        rounded = round_shift(p, fixed.shifts(cfg)["div"])
+        r6 = Signal(rounded.shape(), name="round6")
+        dp.d.sync += r6.eq(rounded)
+        v2, ok2, sof2, eol2 = (delay(dp, x, 5, name=n + "6") for x, n in
                                ((v1, "v"), (ok1, "ok"), (sof1, "sof"), (eol1, "eol")))
         fmt = cfg.fx.div
         dp.d.sync += [
             self.o.valid.eq(v2),
-            self.o.payload.div_s.eq(
-                Mux(ok2, saturate(round_shift(p, fixed.shifts(cfg)["div"]), fmt), 0)),
+            self.o.payload.div_s.eq(Mux(ok2, saturate(r6, fmt), 0)),
             self.o.payload.valid.eq(ok2),
             self.o.payload.sof.eq(sof2),
             self.o.payload.eol.eq(eol2),

@@ -438,7 +438,7 @@ class SpatialEnergy(wiring.Component):
 
     Latency (no stalls): pixel ``(y, x)`` needs input pixel ``(y + r, x + r)`` (zeros
     generated beyond the frame).  Inside the stage each channel spends
-    ``5 + ceil(log2(Gauss multipliers))`` cycles in the Gauss filter
+    ``6 + ceil(log2(Gauss multipliers))`` cycles in the Gauss filter
     (:attr:`SymmetricFir.latency`) and :attr:`GaborEnergy.latency` in the Gabor and
     squarers (``levels + squarer slots + 10``), besides the windows (2 and 1 cycles)
     and FIFOs; compute-bound (more than one cycle per pixel) the input runs ahead of the
