@@ -323,6 +323,14 @@ def test_tools_run_as_commands(module):
     assert p.stdout.startswith(f"usage: python -m {module}")
 
 
+def test_unknown_build_is_one_line_error(capsys):
+    """A build name not in BUILDS: one line on stderr, exit 2, nothing written."""
+    assert report.main(["builds", "--builds", "fast,nosuch", "--no-sim",
+                        "--out", "/nonexistent/never"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no build named nosuch" in err
+
+
 def _memories_rtlil(ram_init, rom_init):
     from amaranth.back import rtlil
 

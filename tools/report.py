@@ -344,9 +344,13 @@ def sweep(*, out: Path, width: int = 320, height: int = 240, store: str = "ddr",
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tauflow.tools.report", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("what", nargs="?", default="report", choices=["report", "sweep", "throughput"],
-                   help="report (default), sweep, or throughput: simulate each of --builds at "
-                        "its target size only (no synthesis; writes throughput.json)")
+    p.add_argument("what", nargs="?", default="report",
+                   choices=["report", "sweep", "throughput", "builds"],
+                   help="report (default), sweep, throughput: simulate each of --builds at "
+                        "its target size only (no synthesis; writes throughput.json), or "
+                        "builds: synthesise (and, without --no-sim, simulate) each of "
+                        "--builds at its target size, with --ecp5-parts routed on the ECP5 "
+                        "(writes builds.json)")
     p.add_argument("--out", default="build/report",
                    help="output folder (default build/report, under the current folder)")
     p.add_argument("--synth", choices=["stages", "full"], default=DEFAULT_ROUTE,
@@ -364,11 +368,20 @@ def main(argv=None) -> int:
                    help="frame store(s) of the report's rows (default both)")
     p.add_argument("--images", type=int, help="sweep: first N Table 1 images only")
     p.add_argument("--timeout", type=float, help="seconds allowed per Yosys run")
+    p.add_argument("--ecp5-parts", default="",
+                   help="builds: parts (short names, comma-separated) of each build to place "
+                        "and route on the ECP5 at the build's clock (default none)")
     p.add_argument("--no-ecp5", action="store_true",
                    help="skip the ECP5 place-and-route cross-check of ECP5_PARTS")
     p.add_argument("--reference", default="build/eval/flow.json",
                    help="sweep: the `make eval` flow.json quoted beside a run on fewer images")
     a = p.parse_args(argv)
+    from tauflow.rtl.pipeline import BUILDS
+    unknown = [n for n in a.builds.split(",") if n and n not in BUILDS]
+    if unknown:
+        print(f"tauflow report: no build named {', '.join(unknown)} "
+              f"(builds: {', '.join(BUILDS)})", file=sys.stderr)
+        return 2
     out = Path(a.out)
     t0 = time.monotonic()
     try:
@@ -390,6 +403,38 @@ def main(argv=None) -> int:
             out.mkdir(parents=True, exist_ok=True)
             (out / "throughput.json").write_text(json.dumps(runs, indent=1))
             print(f"{out}/throughput.json")
+        elif a.what == "builds":
+            from tauflow.model.config import DEFAULT
+            from tauflow.model.forest import load_default
+            from tauflow.rtl.pipeline import BUILDS
+            forest = load_default(DEFAULT)
+            rec = {}
+            for n in (x for x in a.builds.split(",") if x):
+                e = rec[n] = build_entry(DEFAULT, forest, n, out=out, route=a.synth,
+                                         sim=not a.no_sim, frames=a.frames,
+                                         timeout=a.timeout)
+                t, z = e["timing"], e["xc7z045_percent"]
+                lv = t["levels"]
+                deep = sum(v for k, v in lv["histogram"].items() if int(k) >= 10)
+                print(f"build {n} {e['width']}x{e['height']}: LUT {e['lut']:,} "
+                      f"({z['lut']:.1f}%), FF {e['ff']:,} ({z['ff']:.1f}%), DSP48E1 "
+                      f"{e['dsp']} ({z['dsp']:.1f}%), RAMB36 {e['ramb36']:g} "
+                      f"({z['ramb36']:.1f}%); DSP48E1 fully pipelined "
+                      f"{t['dsp']['fully_pipelined']} of {t['dsp']['count']}; block RAM "
+                      f"ports registered {t['bram']['fabric_reg'] + t['bram']['do_reg']} of "
+                      f"{t['bram']['ports_used']}; LUT levels at most {lv['lut_max']} "
+                      f"({lv['max']} with CARRY4), {deep / lv['endpoints']:.1%} of "
+                      f"{lv['endpoints']:,} endpoints at 10 or more")
+                parts = tuple(x for x in a.ecp5_parts.split(",") if x)
+                if parts:
+                    b = BUILDS[n]
+                    text = core_netlist(DEFAULT, forest, b, b.target.width, b.target.height,
+                                        cache=out / "netlist")
+                    e["ecp5"] = ecp5_crosscheck(text, cache=out / "synth", parts=parts,
+                                                freq_mhz=b.clock_mhz, timeout=a.timeout)
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "builds.json").write_text(json.dumps(rec, indent=1, default=str))
+            print(f"{out}/builds.json")
         elif a.what == "sweep":
             from tauflow.model.evaluate import EVAL_IMAGES
             imgs = list(EVAL_IMAGES[: a.images]) if a.images else None
