@@ -26,8 +26,8 @@ XC7_PORTS = ((72, 512), (36, 1024), (18, 2048), (9, 4096), (4, 8192), (2, 16384)
 
 def slices(width: int, depth: int) -> list[tuple[int, int]]:
     """``(bits, words a bank)`` of each slice of a ``width``-bit word: full 72-bit slices
-    while more than 36 bits remain, then one slice of the rest at the narrowest port that
-    holds it.  A memory of at most 512 words is one bank (the synthesiser's choice of
+    while more than 36 bits remain, then one slice of the rest at the narrowest (so
+    deepest) port that holds it.  A memory of at most 512 words is one bank (the synthesiser's choice of
     block RAM or LUT RAM stands)."""
     if depth <= XC7_PORTS[0][1]:
         return [(width, depth)]
@@ -44,10 +44,10 @@ class BankedMemory(wiring.Component):
     """``depth`` words of ``width`` bits, one write port and one read port.
 
     Write: ``w_data`` at ``w_addr`` when ``w_en``.  Read: with ``en`` high, the word at
-    ``r_addr`` is read into the bank's register and then its bank's register, so
-    ``r_data`` shows it two enabled cycles after ``r_addr`` (``en`` low holds both
-    stages); ``r_data`` is the multiplexer after the registers (combinational from them),
-    for the caller to register again.  A read of the address being written returns the
+    ``r_addr`` is read by its blocks (one cycle) and registered in its bank's register
+    (the next enabled cycle), so ``r_data`` shows it two enabled cycles after
+    ``r_addr`` (``en`` low holds both stages); ``r_data`` is the selection among the
+    banks' registers (combinational from them), for the caller to register again.  A read of the address being written returns the
     old word.  Memory: :func:`slices`, banks of ``words`` each, the last bank of a slice
     only as deep as it needs.
     """
@@ -61,6 +61,7 @@ class BankedMemory(wiring.Component):
 
     @property
     def banks(self) -> int:
+        """Memories (banks of every slice)."""
         return sum(-(-self._depth // d) for _, d in slices(self._width, self._depth))
 
     def elaborate(self, platform):

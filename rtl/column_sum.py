@@ -18,8 +18,8 @@ class ColumnSum(wiring.Component):
     ``y - r .. y + r`` of column ``x`` (``r = size // 2``), zero outside the frame.
 
     A running sum: ``V(t, x) = V(t - 1, x) + e(t, x) - e(t - size, x)``, exact, with
-    ``e`` zero outside the frame.  Two memories, each read one cycle before it is
-    written at the same address: the last ``size`` rows of elements, as a circular
+    ``e`` zero outside the frame.  Two memories, each read in a step's cycle and
+    written at the same address when that step's beat leaves: the last ``size`` rows of elements, as a circular
     buffer of ``size * width`` words (the oldest row is overwritten by the newest), and
     one column sum ``V`` per column (``width`` words).  Read latency 1 on both, and
     each read registered before use (the block RAM's output register).  The frame is

@@ -77,8 +77,8 @@ class RasterScan(wiring.Component):
         One beat per step: ``data`` (the element, zero on fillers), ``emit``, ``sof``
         and ``eol`` (the emitted pixel's framing, meaningful with ``emit``) and
         ``col``.  Latency:
-        ``buffered=False``, combinational (``o.valid`` is ``i.valid`` inside the frame,
-        1 on fillers; the step is taken on ``o.valid & o.ready``); ``buffered=True``, the
+        ``buffered=0``, combinational (``o.valid`` is ``i.valid`` inside the frame,
+        1 on fillers; the step is taken on ``o.valid & o.ready``); ``buffered=1``, the
         beat of the step taken in cycle ``k`` is on ``o`` from cycle ``k + 1``, and a
         step is taken when that register is empty or its beat leaves; ``buffered=2``,
         from cycle ``k + 2`` at the earliest, through a first register that moves on
