@@ -49,7 +49,7 @@ class BankedMemory(wiring.Component):
     ``r_addr`` (``en`` low holds both stages); ``r_data`` is the selection among the
     banks' registers (combinational from them), for the caller to register again.  A read of the address being written returns the
     old word.  Memory: :func:`slices`, banks of ``words`` each, the last bank of a slice
-    only as deep as it needs.
+    only as deep as it needs (2 words at least).
     """
 
     def __init__(self, *, width: int, depth: int):
@@ -73,7 +73,8 @@ class BankedMemory(wiring.Component):
             abits = (words - 1).bit_length()
             regs = []
             for b in range(n):
-                d = min(words, self._depth - b * words)
+                # (at least 2 words: a memory of one has no address bits)
+                d = max(2, min(words, self._depth - b * words))
                 mem = Memory(shape=unsigned(bits), depth=d, init=[])
                 m.submodules[f"s{si}_b{b}"] = mem
                 wp, rp = mem.write_port(), mem.read_port(transparent_for=())

@@ -23,7 +23,7 @@ def test_slices():
     assert sum(b for b, _ in slices(221, 6560)) == 221
 
 
-@pytest.mark.parametrize("width,depth", [(40, 1100), (77, 1500), (13, 700)])
+@pytest.mark.parametrize("width,depth", [(40, 1100), (77, 1500), (13, 700), (40, 513)])
 def test_banked_memory_reads(width, depth):
     dut = BankedMemory(width=width, depth=depth)
     assert dut.banks == sum(-(-depth // d) for _, d in slices(width, depth))
