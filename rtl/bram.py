@@ -45,12 +45,15 @@ class BankedMemory(wiring.Component):
 
     Write: ``w_data`` at ``w_addr`` when ``w_en``.  Read: with ``en`` high, the word at
     ``r_addr`` is read by its blocks (one cycle) and registered in its bank's register
-    (the next enabled cycle), so ``r_data`` shows it two enabled cycles after
-    ``r_addr`` (``en`` low holds both stages); ``r_data`` is the selection among the
+    (the next enabled cycle), so ``r_data`` shows it :attr:`LATENCY` = 2 enabled
+    cycles after ``r_addr`` (``en`` low holds both stages); ``r_data`` is the selection among the
     banks' registers (combinational from them), for the caller to register again.  A read of the address being written returns the
     old word.  Memory: :func:`slices`, banks of ``words`` each, the last bank of a slice
     only as deep as it needs (2 words at least).
     """
+
+    #: Enabled cycles from ``r_addr`` to its word on ``r_data``.
+    LATENCY = 2
 
     def __init__(self, *, width: int, depth: int):
         self._width, self._depth = width, depth

@@ -33,9 +33,9 @@ __all__ = ["FoldedFilter", "LanedFilter", "FoldedSpatialEnergy", "spatial_lanes"
            "combine_period", "spatial_stage"]
 
 #: Cycles from a window read's address to its element in the pre-adders' register
-#: stage: the block RAM, its bank's register (:class:`~.bram.BankedMemory`), the
-#: register after the banks' multiplexer.
-_READ = 3
+#: stage: the block RAM and its bank's register (:attr:`~.bram.BankedMemory.LATENCY`),
+#: then the register after the banks' multiplexer.
+_READ = BankedMemory.LATENCY + 1
 #: Read kinds of the window walk: the centre, the element ``k`` back, ``k`` ahead.
 _C, _L, _H = 0, 1, 2
 #: Operations after the pre-adder: none, centre, pair sum, pair difference.

@@ -377,7 +377,8 @@ def main(argv=None) -> int:
                    help="sweep: the `make eval` flow.json quoted beside a run on fewer images")
     a = p.parse_args(argv)
     from tauflow.rtl.pipeline import BUILDS
-    unknown = [n for n in a.builds.split(",") if n and n not in BUILDS]
+    names = [n for n in a.builds.split(",") if n]
+    unknown = [n for n in names if n not in BUILDS]
     if unknown:
         print(f"tauflow report: no build named {', '.join(unknown)} "
               f"(builds: {', '.join(BUILDS)})", file=sys.stderr)
@@ -388,10 +389,9 @@ def main(argv=None) -> int:
         if a.what == "throughput":
             from tauflow.model.config import DEFAULT
             from tauflow.model.forest import load_default
-            from tauflow.rtl.pipeline import BUILDS
             forest = load_default(DEFAULT)
             runs = {}
-            for n in (x for x in a.builds.split(",") if x):
+            for n in names:
                 b = BUILDS[n]
                 w, h = b.target.width, b.target.height
                 r = runs[n] = simulate(DEFAULT, forest, b, w, h, frames=a.frames)
@@ -406,10 +406,9 @@ def main(argv=None) -> int:
         elif a.what == "builds":
             from tauflow.model.config import DEFAULT
             from tauflow.model.forest import load_default
-            from tauflow.rtl.pipeline import BUILDS
             forest = load_default(DEFAULT)
             rec = {}
-            for n in (x for x in a.builds.split(",") if x):
+            for n in names:
                 e = rec[n] = build_entry(DEFAULT, forest, n, out=out, route=a.synth,
                                          sim=not a.no_sim, frames=a.frames,
                                          timeout=a.timeout)
@@ -449,7 +448,7 @@ def main(argv=None) -> int:
                 sim_size = tuple(int(v) for v in a.sim_size.lower().split("x"))
             rep = report(out=out, route=a.synth, stores=stores, sim=not a.no_sim,
                          sim_frames_n=a.frames, sim_size=sim_size, timeout=a.timeout,
-                         builds=tuple(n for n in a.builds.split(",") if n),
+                         builds=tuple(names),
                          ecp5=not a.no_ecp5)
             print(render.table(rep))
             print(f"{out}/report.md, report.json ({time.monotonic() - t0:.0f} s)")
