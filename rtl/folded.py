@@ -26,6 +26,7 @@ from tauflow.model.fixedpoint import bits_for
 
 from .bram import BankedMemory
 from .arith import delay, interval, round_shift, saturate
+from . import energy_terms as et
 from .layouts import element_layout, energies_shape, energy_layout, shape_of, temporal_layout
 from .spatial_energy import SpatialEnergy, _signals, fork_channels, gap_fifo, join_channels
 
@@ -43,9 +44,8 @@ _NONE, _CENTRE, _SUM, _DIF = 0, 1, 2, 3
 
 
 def combine_groups(cfg: Config) -> list[tuple[int, int]]:
-    """``(f, s)`` of each energy group: ``f = 0`` gives one energy (``fT = 0``), ``f >= 1``
-    two (``+fT`` and ``-fT``)."""
-    return [(f, s) for f in range(len(cfg.ft_pos)) for s in range(len(cfg.fs))]
+    """``(f, s)`` of each energy group (:func:`.energy_terms.groups`)."""
+    return et.groups(cfg)
 
 
 #: Cycles of a combiner lane besides its 4 a group: its pipeline (operand load, sums,
@@ -449,7 +449,6 @@ class FoldedFilter(wiring.Component):
     def _energies(self, m, dp, accs, done, meta, acc_shape):
         """Holds of the accumulators, then the combiner lanes and their squarers."""
         cfg, fx = self._cfg, self._cfg.fx
-        F, c_cnt, S = len(cfg.ft_pos), cfg.ft_count, len(cfg.fs)
         sh = fixed.shifts(cfg)["spatial"]
         lanes, per = combine_plan(cfg, self._period)
         groups = combine_groups(cfg)
@@ -483,21 +482,25 @@ class FoldedFilter(wiring.Component):
         energies = self.o.payload.data
         for li in range(lanes):
             mine = groups[li * per:(li + 1) * per]
-            ops = [Signal(acc_shape, name=f"l{li}_{n}") for n in "abcd"]
+            ops = [Signal(acc_shape, name=f"l{li}_{n}") for n in et.PARTS]
             g_a = Signal(range(per + 1), name=f"l{li}_g")
             m.d.comb += g_a.eq(t >> 2)
             with dp.If(run & (t[:2] == 0)):
                 with dp.Switch(g_a):
                     for g, (f, s) in enumerate(mine):
-                        srcs = [hold[f, s][0], hold[f, s][1]]
-                        srcs += ([hold[F + f - 1, s][0], hold[F + f - 1, s][1]] if f
-                                 else [0, 0])
+                        # (the sum accumulator holds the real taps' products, the
+                        # difference one the imaginary taps')
+                        srcs = [0 if (q := et.part_signal(cfg, f, p)) is None else
+                                hold[q, s][et.part_filter(p) == "im"]
+                                for p in range(len(et.PARTS))]
                         with dp.Case(g):
                             dp.d.sync += [o.eq(v) for o, v in zip(ops, srcs)]
-            a, b, c, d = ops
-            vs = [Signal(pair, name=f"l{li}_v{n}") for n in range(4)]
-            dp.d.sync += [vs[0].eq(a - d), vs[1].eq(b + c), vs[2].eq(a + d), vs[3].eq(c - b)]
-            rs = [Signal(sp, name=f"l{li}_r{n}") for n in range(4)]
+            # Every group's values as an f >= 1 group's (fT = 0: P_ir = P_ii = 0, and
+            # its -fT output is not kept), in order: +fT re, im, then -fT re, im.
+            terms = [t for _, re, im in et.group_values(1) for t in (re, im)]
+            vs = [Signal(pair, name=f"l{li}_v{n}") for n in range(len(terms))]
+            dp.d.sync += [v.eq(et.combine(term, ops)) for v, term in zip(vs, terms)]
+            rs = [Signal(sp, name=f"l{li}_r{n}") for n in range(len(vs))]
             with dp.If(run & (t[:2] == 2)):
                 dp.d.sync += [rv.eq(saturate(round_shift(v, sh), fx.spatial))
                               for rv, v in zip(rs, vs)]
@@ -509,7 +512,7 @@ class FoldedFilter(wiring.Component):
             usq = Signal(range(t_end + 1), name=f"l{li}_usq")
             dp.d.sync += [sqv.eq(run & (t >= 3) & (u < 4 * len(mine))), usq.eq(u)]
             with dp.Switch(u[:2]):
-                for n in range(4):
+                for n in range(len(rs)):
                     with dp.Case(n):
                         dp.d.sync += opnd.eq(rs[n])
             sq = Signal(unsigned(2 * sp.width), name=f"l{li}_sq")
@@ -527,10 +530,12 @@ class FoldedFilter(wiring.Component):
                 with dp.Switch(usq2 >> 1):
                     for g, (f, s) in enumerate(mine):
                         with dp.Case(2 * g):
-                            dp.d.sync += energies[(c_cnt + f) * S + s].eq(e_acc + sq)
+                            dp.d.sync += energies[et.feature_index(cfg, f, s, +1)].eq(
+                                e_acc + sq)
                         if f:
                             with dp.Case(2 * g + 1):
-                                dp.d.sync += energies[(c_cnt - f) * S + s].eq(e_acc + sq)
+                                dp.d.sync += energies[et.feature_index(cfg, f, s, -1)].eq(
+                                    e_acc + sq)
 
 
 class LanedFilter(wiring.Component):

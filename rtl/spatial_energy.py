@@ -20,6 +20,7 @@ from .arith import delay, round_shift, saturate, sum_tree
 from .fir import SymmetricFir, fir_schedule
 from .layouts import (element_layout, energies_shape, energy_layout, shape_of,
                       temporal_layout, window_layout)
+from . import energy_terms as et
 from . import streams
 from .line_window import LineWindow
 from .row_window import RowWindow
@@ -53,51 +54,45 @@ def gabor_terms(cfg: Config) -> list[tuple[int, int, int, int, int]]:
     """The Gabor products of one pixel of a channel, grouped by sum:
     ``(sum, channel, kind, k, coefficient)``.
 
-    Sums ``4 (f S + s) + {0: P_rr, 1: P_ri, 2: P_ir, 3: P_ii}`` (``S = len(cfg.fs)``;
-    ``P_ir``, ``P_ii`` only for ``f >= 1``): ``P_rr = gabor_re[s] * re[f]``,
-    ``P_ri = gabor_im[s] * re[f]``, ``P_ir = gabor_re[s] * im[f]``,
-    ``P_ii = gabor_im[s] * im[f]``, each as the model's ``y[o] = sum_k h[k] x[o + r - k]``.
-    With the window ``win[r + u] = x[o + u]``: the real taps (symmetric) take the centre
-    ``win[r]`` and the pair sums ``win[r - k] + win[r + k]``, the imaginary taps
+    Sum ``4 g + part`` (``4 = len(PARTS)``) is product ``part`` (:data:`~.energy_terms.PARTS`) of group ``g``
+    (:func:`~.energy_terms.groups`, :mod:`.energy_terms`), of the element channel
+    :func:`~.energy_terms.part_signal`, each as the model's ``y[o] = sum_k h[k] x[o + r -
+    k]``.  With the window ``win[r + u] = x[o + u]``: the real taps (symmetric) take the
+    centre ``win[r]`` and the pair sums ``win[r - k] + win[r + k]``, the imaginary taps
     (antisymmetric, zero centre) the pair differences ``win[r - k] - win[r + k]``, by the
     coefficient ``h[r + k]``.  Zero coefficients take no product.
     """
     tp = fixed.taps(cfg)
     r = cfg.ns // 2
-    F, S = len(cfg.ft_pos), len(cfg.fs)
     terms = []
-    for f in range(F):
-        for s in range(S):
-            gr, gi = tp.gabor_re[s, r:], tp.gabor_im[s, r:]
-            sigs = [(0, f), (1, f)] + ([(2, F + f - 1), (3, F + f - 1)] if f else [])
-            for part, ch in sigs:
-                base = 4 * (f * S + s) + part
-                if part in (0, 2):
-                    terms += [(base, ch, CENTRE if k == 0 else PAIR_SUM, k, int(gr[k]))
-                              for k in range(r + 1) if gr[k] != 0]
-                else:
-                    terms += [(base, ch, PAIR_DIF, k, int(gi[k]))
-                              for k in range(1, r + 1) if gi[k] != 0]
+    for g, (f, s) in enumerate(et.groups(cfg)):
+        taps = {"re": tp.gabor_re[s, r:], "im": tp.gabor_im[s, r:]}
+        for part in range(len(et.PARTS)):
+            ch = et.part_signal(cfg, f, part)
+            if ch is None:
+                continue
+            h, o = taps[et.part_filter(part)], len(et.PARTS) * g + part
+            if et.part_filter(part) == "re":
+                terms += [(o, ch, CENTRE if k == 0 else PAIR_SUM, k, int(h[k]))
+                          for k in range(r + 1) if h[k] != 0]
+            else:
+                terms += [(o, ch, PAIR_DIF, k, int(h[k])) for k in range(1, r + 1) if h[k] != 0]
     return terms
 
 
 def gabor_values(cfg: Config) -> list[tuple[int, int, tuple[int, int], tuple[int, int]]]:
-    """The complex spatial outputs of a channel, as :func:`tauflow.model.fixed._energies`:
-    ``(feature, sign, re, im)`` with ``re``, ``im`` pairs ``(sum a, sum b)`` meaning
-    ``a + sign_re * b``: plus ``(P_rr - P_ii, P_ri + P_ir)``, minus ``(P_rr + P_ii,
-    P_ir - P_ri)``; ``fT = 0`` only plus (``P_ir = P_ii = 0``).  ``feature`` is
-    ``iT * S + s`` with ``iT = c + f`` (plus) or ``c - f`` (minus), ``c = ft_count``."""
-    F, S, c = len(cfg.ft_pos), len(cfg.fs), cfg.ft_count
+    """The complex spatial outputs of a channel (:func:`~.energy_terms.group_values`,
+    :func:`tauflow.model.fixed._energies`): ``(feature, sign, re, im)`` with ``re``,
+    ``im`` triples ``(sum a, sum b or None, sign of b)`` meaning ``a + sign * b`` over
+    :func:`gabor_terms`' sums, in feature order (:func:`~.energy_terms.feature_index`)."""
     out = []
-    for f in range(F):
-        for s in range(S):
-            b = 4 * (f * S + s)
-            rr, ri, ir, ii = b, b + 1, b + 2, b + 3
-            if f == 0:
-                out.append(((c + f) * S + s, +1, (rr, None, 1), (ri, None, 1)))
-            else:
-                out.append(((c + f) * S + s, +1, (rr, ii, -1), (ri, ir, 1)))
-                out.append(((c - f) * S + s, -1, (rr, ii, 1), (ir, ri, -1)))
+    for g, (f, s) in enumerate(et.groups(cfg)):
+        def sums(term):
+            a, b, sign = term
+            n = len(et.PARTS)
+            return (n * g + a, None if b is None else n * g + b, sign)
+        out += [(et.feature_index(cfg, f, s, sign), sign, sums(re), sums(im))
+                for sign, re, im in et.group_values(f)]
     return sorted(out)
 
 
@@ -187,7 +182,7 @@ class GaborEnergy(wiring.Component):
         return gabor_multipliers(self._cfg, self._req)
 
     def _by_sum(self):
-        n_sum = 4 * len(self._cfg.ft_pos) * len(self._cfg.fs)
+        n_sum = len(et.PARTS) * len(et.groups(self._cfg))
         by = [[] for _ in range(n_sum)]
         for li, lane in enumerate(self._lanes):
             for o in dict.fromkeys(t[0] for t in lane):

@@ -400,3 +400,39 @@ def test_spatial_amaranth_limits(form):
            FoldedSpatialEnergy(cfg=cfg, width=w, height=h, cycles=0))
     out, _ = run_amaranth(dut, re, im, stall="random", seed=7, drain=600)
     check(out, re, im, cfg)
+
+
+@pytest.mark.parametrize("name", list(CONFIGS))
+def test_energy_terms_are_the_models(name):
+    """The one description of the energy terms both spatial forms build from
+    (rtl/energy_terms.py) gives the fixed-point model's energies (model.fixed._energies)
+    from random products, saturating ones included, feature by feature; and an fT = 0
+    group's values are an fT >= 1 group's +fT values with its imaginary products zero
+    (the folded combiners compute every group so)."""
+    from tauflow.rtl import energy_terms as et
+    cfg = CONFIGS[name]
+    fx, sh = cfg.fx, fixed.shifts(cfg)["spatial"]
+    rng = np.random.default_rng(7)
+    lim = 1 << (fx.spatial.width + sh + 1)            # past the saturation limits
+    seen = set()
+    for f, s in et.groups(cfg):
+        ops = [rng.integers(-lim, lim, 200) for _ in et.PARTS]
+        if f == 0:
+            ops[et.IR] = ops[et.II] = np.zeros(200, np.int64)
+        plus, minus = fixed._energies(*ops, cfg)
+        want = {+1: plus, -1: minus}
+
+        def energy(re, im):
+            out = [fixedpoint.saturate(fixedpoint.round_shift(et.combine(t, ops), sh),
+                                       fx.spatial) for t in (re, im)]
+            return out[0] ** 2 + out[1] ** 2
+
+        vals = et.group_values(f)
+        assert [v[0] for v in vals] == ([+1] if f == 0 else [+1, -1])
+        for sign, re, im in vals:
+            assert np.array_equal(energy(re, im), want[sign]), (f, s, sign)
+            seen.add(et.feature_index(cfg, f, s, sign))
+        if f == 0:
+            _, re1, im1 = et.group_values(1)[0]
+            assert np.array_equal(energy(re1, im1), plus)
+    assert seen == set(range(cfg.n_features))
