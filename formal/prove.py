@@ -26,8 +26,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from amaranth.back import rtlil
-from amaranth.hdl import (Assert, Assume, Cat, ClockDomain, Cover, Fragment, Module, Mux,
-                          Signal, Value)
+from amaranth.hdl import (Assert, Assume, Cat, ClockDomain, Cover, Elaboratable, Fragment,
+                          Module, Mux, Signal, Value)
 from amaranth.lib import wiring
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,6 +63,111 @@ def hold(m: Module, name: str, valid, ready, payload) -> None:
         Assert(~stalled | (payload == last), f"{name}: payload changed without ready"),
         Cover(stalled & valid & ready),
     ]
+
+
+def fair(m: Module, name: str, sig, k: int) -> None:
+    """Assume ``sig`` (the other side's ``ready``) is high at least once in every ``k``
+    consecutive cycles."""
+    low = Signal(range(k), name=f"{name}__low")
+    m.d.sync += low.eq(Mux(sig, 0, Mux(low == k - 1, k - 1, low + 1)))
+    m.d.comb += Assume(sig | (low < k - 1))
+
+
+def bounded(m: Module, name: str, waiting, n: int, what: str) -> None:
+    """Assert ``waiting`` is never high in ``n`` consecutive cycles: it lasts at most
+    ``n - 1``."""
+    run = Signal(range(n + 1), name=f"{name}__run")
+    m.d.sync += run.eq(Mux(waiting, Mux(run == n, n, run + 1), 0))
+    m.d.comb += [Assert(run < n, f"{name}: {what} {n} cycles"),
+                 Cover(run == n - 1)]
+
+
+#: Fairness of the other side in the progress proofs: its ``ready`` high at least once
+#: in every ``FAIR`` consecutive cycles.
+FAIR = 3
+
+
+def framer_progress_bound(width: int, height: int, k: int = FAIR) -> int:
+    """Cycles a :class:`~tauflow.rtl.framer.Framer` may refuse a waiting input beat in a
+    row while ``o.ready`` is ``k``-fair: ``k * width * height``.  The worst case is a
+    ``sof`` one pixel into a frame: the cycle that finds it and the padding of the rest
+    of the frame, ``width * height - 1`` pixels, each waiting up to ``k`` cycles for its
+    output slot.  Tight: the cover reaches it (and ``formal/README.md`` records the
+    sizes and ``k`` it was checked at)."""
+    return k * width * height
+
+
+def framer_progress_harness(framer_cls=None, *, width=3, height=2, k=FAIR) -> Harness:
+    """Framer progress: with ``o.ready`` ``k``-fair, a waiting input beat is refused at
+    most :func:`framer_progress_bound` cycles in a row (then taken, or withdrawn: a
+    camera may), and a beat in ``o`` waits at most ``k - 1``."""
+    from tauflow.rtl.framer import Framer
+    f = (framer_cls or Framer)(cfg=small_cfg(), width=width, height=height)
+    m = Module()
+    cd = ClockDomain("sync")
+    m.domains.sync = cd
+    m.submodules.dut = _elaborate_keeping_locals(f, Framer)
+    ports = [cd.clk, cd.rst] + free_inputs(m, f)
+    # Invariants of the framer's state (true from reset, and what k-induction needs to
+    # rule out unreachable states that pad for longer: padding a whole frame from (0, 0)).
+    v = _LOCALS[id(f)]
+    x, y, active, pad_line, pad_frame = (v[n] for n in ("x", "y", "active", "pad_line",
+                                                        "pad_frame"))
+    m.d.comb += [Assert(x < width, "framer: x inside the line"),
+                 Assert(y < height, "framer: y inside the frame"),
+                 Assert(~pad_frame | (active & ((x != 0) | (y != 0))),
+                        "framer: padding a frame begun"),
+                 Assert(~pad_line | (active & (x != 0)), "framer: padding a line begun")]
+    fair(m, "framer.o.ready", f.o.ready, k)
+    n = framer_progress_bound(width, height, k)
+    bounded(m, "framer.i", f.i.valid & ~f.i.ready, n + 1, "a beat refused for")
+    bounded(m, "framer.o", f.o.valid & ~f.o.ready, k, "a beat waiting for")
+    return Harness(m, ports)
+
+
+def registers_progress_harness(table="small", registers_cls=None, k=FAIR) -> Harness:
+    """Registers progress: with ``bready`` and ``rready`` ``k``-fair, ``arready`` is
+    never low ``k`` cycles in a row, nor ``awready`` and ``wready`` both (a write whose
+    address and data are in is performed, and both taken again, once its predecessor's
+    response is taken).  Both bounds are tight (the covers reach ``k - 1``)."""
+    from tauflow.rtl.axi_lite import Reg, Registers
+    if table == "small":
+        regs, aw = [Reg(n, o, a, w, init=i) for n, o, a, w, i in SMALL_TABLE], 5
+    else:
+        from tauflow.model.config import DEFAULT
+        from tauflow.rtl.core import registers
+        from tauflow.rtl.pipeline import BUILDS
+        regs, aw = registers(DEFAULT, BUILDS["default"], 320, 240), 8
+    r = (registers_cls or Registers)(regs, addr_width=aw)
+    m, ports = _harness(r)
+    bus = r.bus
+    fair(m, "bready", bus.bready, k)
+    fair(m, "rready", bus.rready, k)
+    bounded(m, "AR", ~bus.arready, k, "arready low for")
+    bounded(m, "AW+W", ~bus.awready & ~bus.wready, k, "awready and wready low for")
+    return Harness(m, ports)
+
+
+def fifo_progress_harness(fifo_cls=None, *, width=4, depth=4, k=FAIR) -> Harness:
+    """The stream FIFOs between stages (Amaranth's ``SyncFIFOBuffered``) progress: with
+    ``r_en`` ``k``-fair, ``w_rdy`` is never low ``k`` cycles in a row (a read frees an
+    entry), and a stored entry is offered (``r_rdy``) by the cycle after it is stored
+    (its output register)."""
+    from amaranth.lib.fifo import SyncFIFOBuffered
+    f = (fifo_cls or SyncFIFOBuffered)(width=width, depth=depth)
+    m = Module()
+    cd = ClockDomain("sync")
+    m.domains.sync = cd
+    m.submodules.dut = f
+    ports = [cd.clk, cd.rst]
+    for name in ("w_data", "w_en", "r_en"):             # (not a wiring.Component)
+        sig = Signal.like(getattr(f, name), name=f"free__{name}")
+        m.d.comb += getattr(f, name).eq(sig)
+        ports.append(sig)
+    fair(m, "r_en", f.r_en, k)
+    bounded(m, "w_rdy", ~f.w_rdy, k, "w_rdy low for")
+    bounded(m, "r_rdy", (f.level != 0) & ~f.r_rdy, 2, "an entry stored, r_rdy low for")
+    return Harness(m, ports)
 
 
 def axil_slave(m: Module, bus, width: int = 3) -> None:
@@ -222,13 +327,14 @@ DDR_SMALL = dict(width=4, height=2, base=0x1000 - 8, data_width=16, burst_pixels
 _LOCALS: dict[int, dict] = {}
 
 
-def _elaborate_keeping_locals(dut):
-    """``Fragment.get(dut, None)``, keeping the local variables of
-    :meth:`DdrHistory.elaborate` (its state registers) in ``_LOCALS[id(dut)]``: the
-    proof's invariants name the registers there, so no probe is added to the RTL.  A
+def _elaborate_keeping_locals(dut, cls=None):
+    """``Fragment.get(dut, None)``, keeping the local variables of ``cls.elaborate``
+    (default :meth:`DdrHistory.elaborate`: its state registers) in ``_LOCALS[id(dut)]``:
+    the proof's invariants name the registers there, so no probe is added to the RTL.  A
     renamed register is a ``KeyError`` in the harness, never a weaker proof."""
-    from tauflow.rtl.ddr_history import DdrHistory
-    code = DdrHistory.elaborate.__code__
+    if cls is None:
+        from tauflow.rtl.ddr_history import DdrHistory as cls
+    code = cls.elaborate.__code__
 
     def profile(frame, event, arg):
         if event == "return" and frame.f_code is code:
@@ -430,6 +536,47 @@ def _registers_mutant(kind):
     return Mutant
 
 
+def _progress_mutant(kind):
+    """A mutant that keeps every safety rule but can stall forever."""
+    if kind == "fifo_stuck":
+        return _StuckFifo
+    if kind == "framer_stuck":
+        from tauflow.rtl.framer import Framer as Base
+    else:
+        from tauflow.rtl.axi_lite import Registers as Base
+
+    class Mutant(Base):
+        def elaborate(self, platform):
+            m = super().elaborate(platform)
+            if kind == "framer_stuck":       # refuses the input for good after a line's
+                with m.If(~self.o.valid & self.o.payload.eol):     # last beat has left
+                    m.d.comb += self.i.ready.eq(0)
+            else:                            # AR refused for good after an odd read
+                with m.If(self.bus.rdata[0] & ~self.bus.rvalid):
+                    m.d.comb += self.bus.arready.eq(0)
+            return m
+    return Mutant
+
+
+class _StuckFifo(Elaboratable):
+    """A ``SyncFIFOBuffered`` whose entries with bit 0 set are never offered."""
+
+    def __init__(self, *, width, depth):
+        from amaranth.lib.fifo import SyncFIFOBuffered
+        self.inner = SyncFIFOBuffered(width=width, depth=depth)
+        self.w_data, self.r_data = Signal(width), Signal(width)
+        self.w_en, self.w_rdy, self.r_en, self.r_rdy = Signal(), Signal(), Signal(), Signal()
+        self.level = Signal.like(self.inner.level)
+
+    def elaborate(self, platform):
+        m = Module()
+        m.submodules.inner = f = self.inner
+        m.d.comb += [f.w_data.eq(self.w_data), f.w_en.eq(self.w_en), self.w_rdy.eq(f.w_rdy),
+                     self.r_data.eq(f.r_data), self.level.eq(f.level),
+                     self.r_rdy.eq(f.r_rdy & ~f.r_data[0]), f.r_en.eq(self.r_en & self.r_rdy)]
+        return m
+
+
 def _pipeline_mutant(kind):
     from tauflow.rtl.pipeline import Pipeline
 
@@ -517,6 +664,18 @@ PROOFS = {p.name: p for p in [
     Proof("ddr_history", lambda: ddr_history_harness(), 2,
           "DdrHistory (m_axi, AXI4 master), small config, 4 x 2 frame: AXI4 master rules",
           cover_depth=40),
+    # (k-induction needs a depth past the bound: the wait counters start anywhere)
+    Proof("framer_progress", lambda: framer_progress_harness(), framer_progress_bound(3, 2) + 4,
+          "Framer, o.ready k-fair: an input beat refused at most k W H cycles in a row, an "
+          "output beat waits at most k - 1", cover_depth=framer_progress_bound(3, 2) + 6),
+    Proof("registers_progress", lambda: registers_progress_harness("small"), FAIR + 2,
+          "Registers, small table, bready / rready k-fair: arready, and awready or "
+          "wready, never low k cycles in a row"),
+    Proof("registers_core_progress", lambda: registers_progress_harness("core"), FAIR + 2,
+          "Registers, the core's table: as registers_progress"),
+    Proof("fifo_progress", lambda: fifo_progress_harness(), FAIR + 3,
+          "SyncFIFOBuffered (4 deep), r_en k-fair: w_rdy never low k cycles in a row, a "
+          "stored entry offered the next cycle"),
     Proof("core_default", lambda: core_harness("ddr", cfg="default"), 2,
           "Core, default configuration and build (shipped forest), stages cut (slow)"),
 ]}
@@ -556,6 +715,12 @@ MUTANTS = {
                         "too many read bursts outstanding"),
     "ddr_writes_ahead": (lambda: _ddr("writes_ahead", nt=3, data_width=64),
                          "too many write bursts outstanding"),
+    "framer_stuck": (lambda: framer_progress_harness(_progress_mutant("framer_stuck")),
+                     "framer.i: a beat refused for"),
+    "registers_stuck": (lambda: registers_progress_harness(
+        "small", _progress_mutant("registers_stuck")), "AR: arready low for"),
+    "fifo_stuck": (lambda: fifo_progress_harness(_progress_mutant("fifo_stuck")),
+                   "an entry stored, r_rdy low for"),
     "core_result_drop": (lambda: core_harness("ddr", _pipeline_mutant("drop")),
                          "m_axis: valid dropped"),
     "core_result_change": (lambda: core_harness("onchip", _pipeline_mutant("change")),
@@ -642,9 +807,11 @@ MUTANT_DEPTH = 8
 
 
 #: Mutants whose counterexample is longer: the DDR history's first write burst starts
-#: after its chunk's 16 read beats (step 27).
+#: after its chunk's 16 read beats (step 27); the stuck framer fails once its bound
+#: has passed.
 MUTANT_DEPTHS = {"ddr_aw_drop": 17, "ddr_w_drop": 17, "ddr_wlast_early": 16,
-                 "ddr_reads_ahead": 14, "ddr_writes_ahead": 19}
+                 "ddr_reads_ahead": 14, "ddr_writes_ahead": 19,
+                 "framer_stuck": framer_progress_bound(3, 2) + 8}
 
 
 def run_mutant(name: str) -> Result:

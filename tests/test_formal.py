@@ -8,7 +8,9 @@ Pipeline's stages cut (``m_axis`` from the Pipeline's result register, ``s_axil`
 through the core's wiring).  Each property is shown able to fail: a mutant that
 breaks it must give a BMC counterexample from reset naming that property.  The
 structural checks show which port outputs have no combinational path from which
-inputs (``valid`` never depends on ``ready``).  See ``formal/README.md``.
+inputs (``valid`` never depends on ``ready``).  The progress proofs bound every wait
+of the Framer, the Registers and the stream FIFOs when the other side's ``ready`` is
+fair, and each has a mutant that stalls for good.  See ``formal/README.md``.
 """
 
 from __future__ import annotations
@@ -46,12 +48,14 @@ def test_proof(name):
 
 
 @pytest.mark.parametrize("name", _params(["framer", "registers_small", "ddr_history",
-                                          "core_ddr"], CORE))
+                                          "core_ddr", "framer_progress",
+                                          "registers_progress", "fifo_progress"], CORE))
 def test_cover(name):
     """Every Cover reached from reset: a beat held through a stall then taken, a
     back-to-back transfer, two writes and two reads answered; for the DDR history a
     whole write burst, a whole read burst and a write response, and the most read
-    bursts outstanding that it allows."""
+    bursts outstanding that it allows; for the progress proofs each wait one cycle
+    short of its bound (the bounds are tight)."""
     r = prove.run_cover(name)
     assert r.status == "PASS", f"{name}: {r.status}\n{_tail(r.log)}"
 
