@@ -206,10 +206,10 @@ class Operations:
         yield from self._wr("STATUS", **{n: 1 for n in names})
 
     def counters(self):
-        """``frames_in``, ``frames_out``, ``malformed`` since reset."""
+        """``frames_in``, ``frames_out``, ``malformed``, ``bus_errors`` since reset."""
         out = {}
         for key, reg in (("frames_in", "FRAMES_IN"), ("frames_out", "FRAMES_OUT"),
-                         ("malformed", "MALFORMED")):
+                         ("malformed", "MALFORMED"), ("bus_errors", "BUS_ERRORS")):
             out[key] = (yield from self._rd(reg))["count"]
         return out
 

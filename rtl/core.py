@@ -179,6 +179,11 @@ class Core(wiring.Component):
             m.d.comb += status[e.name.lower()].eq((err.as_value() & e.value) != 0)
         if b.frame_store == "ddr":
             m.d.comb += status.bus_error.eq(p.ddr_error)
+            # Both kinds in one cycle count two; the count stops at its top.
+            bus_errors, nxt = Signal(32), Signal(33)
+            m.d.comb += [nxt.eq(bus_errors + p.ddr_read_error + p.ddr_write_error),
+                         reg["BUS_ERRORS"].count.eq(bus_errors)]
+            m.d.sync += bus_errors.eq(Mux(nxt[32], (1 << 32) - 1, nxt[:32]))
         fs = reg["FOREST_STATUS"]
         m.d.comb += [reg["FRAMES_IN"].count.eq(frames_in),
                      reg["FRAMES_OUT"].count.eq(frames_out),

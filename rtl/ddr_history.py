@@ -119,6 +119,10 @@ class DdrHistory(wiring.Component):
         whatever data came back: a read's words go into its chunk's windows only; a
         write's words are read back, as the memory kept them, by the next ``nt - 1``
         frames).
+    read_error, write_error : Out(1)
+        The two causes of ``error``, one cycle each (``error`` is their OR): an erroneous
+        read beat; a write response other than OKAY (the core's ``BUS_ERRORS`` counts
+        both).
     busy : Out(1)
         AXI transactions are outstanding or due: reads issued (or being issued) whose
         data has not all arrived, or chunks taken whose write response has not come
@@ -172,6 +176,8 @@ class DdrHistory(wiring.Component):
             "m_axi": Out(Axi4Signature(addr_width=addr_width, data_width=data_width,
                                        id_width=1)),
             "error": Out(1),
+            "read_error": Out(1),
+            "write_error": Out(1),
             "busy": Out(1),
         })
 
@@ -276,7 +282,8 @@ class DdrHistory(wiring.Component):
         r_j = counter(banks, "r_j")
         r_slot = counter(S, "r_slot")
         r_end = r_beat == BW - 1
-        m.d.sync += self.error.eq(0)
+        m.d.sync += [self.read_error.eq(0), self.write_error.eq(0)]
+        m.d.comb += self.error.eq(self.read_error | self.write_error)
         with m.If(r_v):
             m.d.sync += r_beat.eq(wrap(r_beat, BW))
             with m.If(r_end):
@@ -284,7 +291,7 @@ class DdrHistory(wiring.Component):
                 with m.If(r_j == banks - 1):
                     m.d.sync += r_slot.eq(wrap(r_slot, S))
             with m.If((r_resp != OKAY) | (r_last != r_end)):
-                m.d.sync += self.error.eq(1)
+                m.d.sync += self.read_error.eq(1)
         m.d.comb += r_done.eq(r_v & r_end & (r_j == banks - 1))
 
         # --- input, window output -------------------------------------------------------
@@ -384,6 +391,6 @@ class DdrHistory(wiring.Component):
         # --- write response channel -----------------------------------------------------
         m.d.comb += b_ok.eq(axi.bvalid)
         with m.If(axi.bvalid & (axi.bresp != OKAY)):
-            m.d.sync += self.error.eq(1)
+            m.d.sync += self.write_error.eq(1)
 
         return m

@@ -170,6 +170,10 @@ class Pipeline(wiring.Component):
         The framer's report, one cycle per malformation.
     frame_in, frame_out : Out(1)
         One cycle when a frame's first pixel enters / its first result leaves.
+    m_axi, ddr_error, ddr_read_error, ddr_write_error (``frame_store="ddr"`` only)
+        The frame store's memory port (:class:`~.ddr_history.DdrHistory`); one cycle
+        per error response: either kind, an erroneous read beat, a write response other
+        than OKAY.
     """
 
     #: Submodules that are the Pipeline's own control logic, not stages.
@@ -204,6 +208,8 @@ class Pipeline(wiring.Component):
             self._ddr = DdrHistory(cfg=cfg, width=width, height=height)
             members["m_axi"] = Out(self._ddr.signature.members["m_axi"].signature)
             members["ddr_error"] = Out(1)
+            members["ddr_read_error"] = Out(1)
+            members["ddr_write_error"] = Out(1)
         super().__init__(members)
 
     @property
@@ -269,7 +275,9 @@ class Pipeline(wiring.Component):
             wiring.connect(m, dog.o, hist.i)
             wiring.connect(m, hist.o, tg.i)
             wiring.connect(m, hist.m_axi, wiring.flipped(self.m_axi))
-            m.d.comb += self.ddr_error.eq(hist.error)
+            m.d.comb += [self.ddr_error.eq(hist.error),
+                         self.ddr_read_error.eq(hist.read_error),
+                         self.ddr_write_error.eq(hist.write_error)]
         else:
             wiring.connect(m, dog.o, tg.i)
         wiring.connect(m, tg.o, sp.i)

@@ -43,8 +43,8 @@ __all__ = ["Field", "Register", "RegisterMap", "core_map", "ID", "VERSION",
 
 #: ``ID.id``: four ASCII characters, first in the top byte.
 ID = 0x54617546
-#: ``VERSION``: major, minor (minor 2: the interrupt registers).
-VERSION = (0, 2)
+#: ``VERSION``: major, minor (minor 2: the interrupt registers; 3: BUS_ERRORS).
+VERSION = (0, 3)
 #: The AXI4-Lite bus: 32-bit data, 8-bit byte addresses.
 DATA_WIDTH, ADDR_WIDTH = 32, 8
 
@@ -367,6 +367,12 @@ def core_map(cfg: Config) -> RegisterMap:
                  "interrupt enables: irq is high while a pending cause is enabled"),
         Register("IRQ_PENDING", 0x40, "w1c", _irq_fields(),
                  "interrupt causes seen (whether enabled or not); write 1 to clear"),
+        Register("BUS_ERRORS", 0x44, "ro", [F("count", 0, 32, "error responses on m_axi "
+                                                              "since reset: read beats and "
+                                                              "write responses other than "
+                                                              "OKAY, each counted; stops at "
+                                                              "2**32 - 1; 0 without m_axi")],
+                 "frame-store bus error counter"),
     ]
     return RegisterMap("tauflow", tuple(regs), "tauflow time-to-collision core: control "
                        "and status (AXI4-Lite, 32-bit data)")

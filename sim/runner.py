@@ -459,14 +459,16 @@ def build_core_exe(component, *, name: str, params: dict | None = None,
 
 def run_core_exe(exe: Path, frames: np.ndarray, n_out: int, *, seed: int | None = None,
                  stall=None, run_name: str = "run", forest=None,
-                 threshold: int | None = None) -> CoreRun:
+                 threshold: int | None = None, mem_latency: int = 0) -> CoreRun:
     """Stream uint8 ``frames`` ``(n, H, W)`` through the testbench ``exe``; fails unless
     exactly ``n_out`` result beats come out.  With a ``seed``, ``s_axis``, ``m_axis``
     and the memory model's channels stall by ``stall`` (a
     :class:`~tauflow.sim.stalls.Pattern` or its spec string; default the testbench's
     ``random:p=0.25``); without one, nothing stalls.  An executable built with the C
     driver (``build_core_exe(driver=...)``) first has the driver set ``threshold`` (an
-    energy threshold code) and load ``forest`` (node words per tree) and commit it."""
+    energy threshold code) and load ``forest`` (node words per tree) and commit it.
+    ``mem_latency``: cycles the memory model adds to every read burst and write response
+    (DDR builds; ``tb_core --mem-latency``)."""
     frames = np.ascontiguousarray(frames, dtype=np.uint8)
     n, h, w = frames.shape
     rdir = exe.parent.parent / f"run-{_slug(run_name)}"
@@ -479,6 +481,8 @@ def run_core_exe(exe: Path, frames: np.ndarray, n_out: int, *, seed: int | None 
         cmd.append("--forest=forest.txt")
     if threshold is not None:
         cmd.append(f"--threshold={int(threshold):x}")
+    if mem_latency:
+        cmd.append(f"--mem-latency={int(mem_latency)}")
     if seed is not None:
         cmd.append(str(seed))
         if stall is not None:

@@ -30,7 +30,8 @@
 // the options --threshold=HEX (an energy threshold code) and --forest=FILE (node words,
 // one line per tree: "n w0 ... w(n-1)" in hex), sets the threshold and loads the forest
 // into the inactive bank and commits it, before the video starts.  Options may stand
-// anywhere among the arguments.
+// anywhere among the arguments.  --mem-latency=N (DDR builds) delays every read burst and
+// write response of the memory model by N cycles (below).
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -61,7 +62,10 @@
 // awready, wready and arready drop and bvalid and rvalid are held back (never withdrawn
 // once shown) on the stall cycles of the pattern (seeds stall_seed + 2 .. + 6, one per
 // channel), and unless the pattern is "none" each read burst waits 0..16 extra cycles,
-// each write response 0..8 (SplitMix64 seeded with stall_seed + 7).
+// each write response 0..8 (SplitMix64 seeded with stall_seed + 7).  With
+// --mem-latency=N every read burst's first beat and every write response also waits N
+// cycles more (a controller's latency, bursts still pipelined: each waits from its own
+// address or last beat).
 #include <deque>
 
 #ifndef TB_DDR_MAX_BYTES
@@ -107,8 +111,9 @@ class AxiMem {
   public:
     static constexpr int BUS = static_cast<int>(sizeof(Vtop::m_axi___05Fwdata));  // bytes
 
-    AxiMem(Vtop *top, const std::string &pattern, uint64_t seed)
-        : top_(top), stall_(tauflow::Stall(pattern, seed).stalls()), rng_(seed + 5),
+    AxiMem(Vtop *top, const std::string &pattern, uint64_t seed, long latency)
+        : top_(top), stall_(tauflow::Stall(pattern, seed).stalls()), latency_(latency),
+          rng_(seed + 5),
           go_{{pattern, seed}, {pattern, seed + 1}, {pattern, seed + 2}, {pattern, seed + 3},
               {pattern, seed + 4}} {}
 
@@ -173,7 +178,7 @@ class AxiMem {
         }
         if (AXI(arvalid) && AXI(arready)) {
             Burst b = burst(AXI(araddr), AXI(arlen), AXI(arsize), AXI(arburst), AXI(arid), "AR");
-            b.due = cycle + 1 + (stall_ ? rng_.below(17) : 0);
+            b.due = cycle + 1 + latency_ + (stall_ ? rng_.below(17) : 0);
             ar_.push_back(b);
             note(b);
         }
@@ -202,7 +207,8 @@ class AxiMem {
                                 : "wlast before the last beat of a write burst");
             w_.pop_front();
             if (end) {
-                b_.push_back({0, 0, 0, 0, a.id, cycle + 1 + (stall_ ? rng_.below(9) : 0)});
+                b_.push_back(
+                    {0, 0, 0, 0, a.id, cycle + 1 + latency_ + (stall_ ? rng_.below(9) : 0)});
                 aw_.pop_front();
                 w_beat_ = 0;
             } else {
@@ -337,6 +343,7 @@ class AxiMem {
 
     Vtop *top_;
     bool stall_;
+    long latency_;                // --mem-latency
     tauflow::SplitMix64 rng_;     // read and write response latencies
     tauflow::Stall go_[5];        // aw, w, b, ar, r
     std::vector<uint8_t> mem_;
@@ -354,16 +361,33 @@ class AxiMem {
 
 int main(int argc, char **argv) {
     const char *opt_forest = nullptr, *opt_threshold = nullptr;
+    long opt_mem_latency = 0;
     {
         int k = 1;
         for (int j = 1; j < argc; ++j) {
             const std::string a = argv[j];
             if (a.rfind("--forest=", 0) == 0) opt_forest = argv[j] + 9;
             else if (a.rfind("--threshold=", 0) == 0) opt_threshold = argv[j] + 12;
+            else if (a.rfind("--mem-latency=", 0) == 0) {
+                char *end = nullptr;
+                opt_mem_latency = std::strtol(argv[j] + 14, &end, 10);
+                if (end == argv[j] + 14 || *end || opt_mem_latency < 0) {
+                    std::fprintf(stderr, "tb_core: --mem-latency wants cycles >= 0, got %s\n",
+                                 argv[j] + 14);
+                    return 2;
+                }
+            }
             else argv[k++] = argv[j];
         }
         argc = k;
     }
+#ifndef TB_DDR
+    if (opt_mem_latency) {
+        std::fprintf(stderr, "tb_core: --mem-latency needs a build with the AXI4 memory model "
+                             "(-DTB_DDR=1)\n");
+        return 2;
+    }
+#endif
 #ifndef TB_DRIVER
     if (opt_forest || opt_threshold) {
         std::fprintf(stderr, "tb_core: --forest / --threshold need a build with the C driver "
@@ -410,7 +434,7 @@ int main(int argc, char **argv) {
     top->s_axis___05Ftvalid = 0;
     top->m_axis___05Ftready = 0;
 #ifdef TB_DDR
-    AxiMem axi(top.get(), pattern, seed + 2);
+    AxiMem axi(top.get(), pattern, seed + 2, opt_mem_latency);
     axi.idle();
 #endif
     top->rst = 1;

@@ -10,7 +10,8 @@ Test data (:func:`tauflow.sim.runner.load_data`): ``cfg`` (the core's configurat
 ``Config.describe()``), ``frames`` (camera frames, uint8
 ``(n, H, W)``), ``n_out`` (result beats awaited), ``out_bytes`` (bytes per result beat),
 ``pause`` (``"none"``, ``"periodic"`` or ``"random"``: pause generators on the video
-source, the result sink and every channel of the RAM), ``seed``, ``threshold`` (optional:
+source, the result sink and every channel of the RAM; ``"long"``, ``"silent-memory"``:
+:data:`ROLES`), ``seed``, ``threshold`` (optional:
 an energy threshold code the driver sets before the video starts), ``reads`` (offsets
 read after the last result), ``during`` (register traffic while streaming: ``[packet
 index, "w" or "r", offset, value]``, or ``[packet index, "threshold", 0, code]``, or
@@ -63,9 +64,16 @@ warnings.filterwarnings("error", module=r"tauflow\.")
 
 #: The pause patterns (:mod:`tauflow.sim.stalls`): ``periodic`` 3 on / 2 off, ``random``
 #: p = 0.3, ``long`` (result sink only; the others random) runs of 200 to 1000 ready
-#: cycles between runs of 2000 to 6000 paused ones.
+#: cycles between runs of 2000 to 6000 paused ones, ``silent-memory`` (the external
+#: memory's five channels only, all together; the video random) runs of 3,000 to 6,000
+#: between silences of 10,000 to 20,000 cycles.
 PAUSES = {"periodic": pattern("periodic", go=3, stall=2), "random": pattern("random", p=0.3),
-          "long": pattern("long", go_min=200, go_max=1000, stall_min=2000, stall_max=6000)}
+          "long": pattern("long", go_min=200, go_max=1000, stall_min=2000, stall_max=6000),
+          "silent-memory": pattern("long", go_min=3000, go_max=6000, stall_min=10000,
+                                   stall_max=20000)}
+#: Of each pause pattern: (the video source's, the result sink's, the memory's).
+ROLES = {"long": ("random", "long", "random"),
+         "silent-memory": ("random", "random", "silent-memory")}
 
 
 #: Cycles after a register write that changes ``irq`` before sampling it: the write's
@@ -106,14 +114,16 @@ class TB:
                 self.faults = FaultyMemory(self.ram, d["faults"], cycle=lambda: self.cycle)
         if d["pause"] != "none":
             s = d["seed"]
-            other = "random" if d["pause"] == "long" else d["pause"]
-            self.src.set_pause_generator(pauses(other, s))
-            self.sink.set_pause_generator(pauses(d["pause"], s + 1))
+            src, sink, mem = ROLES.get(d["pause"], (d["pause"],) * 3)
+            self.src.set_pause_generator(pauses(src, s))
+            self.sink.set_pause_generator(pauses(sink, s + 1))
             if self.ram is not None:
                 for k, ch in enumerate((self.ram.write_if.aw_channel, self.ram.write_if.w_channel,
                                         self.ram.write_if.b_channel, self.ram.read_if.ar_channel,
                                         self.ram.read_if.r_channel)):
-                    ch.set_pause_generator(pauses(other, s + 2 + k))
+                    # (a silent memory is silent on every channel at once)
+                    ch.set_pause_generator(pauses(mem, s + 2 + (0 if mem == "silent-memory"
+                                                               else k)))
 
     async def _count(self):
         while True:

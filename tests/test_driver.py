@@ -100,7 +100,9 @@ def test_probe_threshold_status_counters():
         assert not any((await drv.status()).values())
         ctx.set(dut.FRAMES_OUT, 7)
         ctx.set(dut.MALFORMED, 2)
-        assert await drv.counters() == {"frames_in": 0, "frames_out": 7, "malformed": 2}
+        ctx.set(dut.BUS_ERRORS, 5)
+        assert await drv.counters() == {"frames_in": 0, "frames_out": 7, "malformed": 2,
+                                        "bus_errors": 5}
         with pytest.raises(DriverTimeout, match="no result frame within 3 polls"):
             await drv.wait_frame(max_polls=3)
         ctx.set(dut.ID, 0x1234)

@@ -106,7 +106,8 @@ def test_core_looming(pause):
     assert drv["probe"]["build"] == {"nt": cfg.nt, "n_trees": cfg.n_trees, "downsample": 1,
                                      "ddr": 0, "debug": 1,
                                      "ttc_code_bits": cfg.fx.ttc_code_bits}
-    assert drv["counters"] == {"frames_in": n, "frames_out": n, "malformed": 0}
+    assert drv["counters"] == {"frames_in": n, "frames_out": n, "malformed": 0,
+                               "bus_errors": 0}
     assert not any(drv["status"].values())
     assert drv["threshold"] == fixed.energy_threshold_code(cfg)
     assert res["regs"][str(0xFC)][1] == 2                       # unmapped: SLVERR
@@ -197,7 +198,9 @@ def test_core_frame_store_bus_error(op, enabled, resp):
     assert any((exp[j] & 0xFF != invalid).any() for j in exact if j > last)
     record_beats(len(exact) * h * w)
     drv = res["driver"]
-    assert drv["counters"] == {"frames_in": n, "frames_out": n, "malformed": 0}
+    # BUS_ERRORS: each error response counted.
+    assert drv["counters"] == {"frames_in": n, "frames_out": n, "malformed": 0,
+                               "bus_errors": len(hits)}
 
     # STATUS: the bus error alone, cleared by writing 1.
     assert {f for f, v in drv["status"].items() if v} == {"bus_error"}
@@ -408,7 +411,8 @@ def test_core_malformed_frames():
     assert n >= last_bad + cfg.nt + 2
     from tauflow.rtl.framer import FrameError as E
     drv = res["driver"]
-    assert drv["counters"] == {"frames_in": n, "frames_out": n, "malformed": len(errors)}
+    assert drv["counters"] == {"frames_in": n, "frames_out": n, "malformed": len(errors),
+                               "bus_errors": 0}
     assert drv["status"] == ({e.name.lower(): 1 for e in E}
                              | {"bus_error": 0, "forest_dropped": 0})
     events = [c for _, c in res["irq_events"]]
@@ -493,7 +497,7 @@ def test_core_register_traffic_while_streaming():
     gap = max(off.values()) + 4                       # the first unmapped word
     harmless_w = [off[k] for k in ("ID", "VERSION", "FRAME_SIZE", "BUILD", "FRAMES_IN",
                                    "FRAMES_OUT", "MALFORMED", "STATUS", "FOREST_ADDR",
-                                   "FOREST_DATA_LO", "IRQ_ENABLE", "IRQ_PENDING")
+                                   "FOREST_DATA_LO", "IRQ_ENABLE", "IRQ_PENDING", "BUS_ERRORS")
                   ] + [gap, 0x80, 0xFC]
     every = sorted(off.values()) + [gap, 0xFC]
     during = []
@@ -523,6 +527,27 @@ def test_core_long_backpressure():
     check(cfg, build, res, want, shape, len(frames))
     assert res["driver"]["counters"]["frames_in"] == len(frames)
     assert not any(res["driver"]["status"].values())
+
+
+@pytest.mark.slow
+def test_core_memory_silent_for_long():
+    """The external memory stops answering for 10,000 to 20,000 cycles at a time, on
+    every channel at once (the video paused at random): the core waits, holding the input off,
+    and every result is the model's, nothing lost, duplicated or reordered; no error is
+    reported (AXI4 has no timeout) and none counted."""
+    cfg, forest = small_forest()
+    frames = frames_of("looming", cfg, cfg.nt + 1, 32, 40)
+    build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
+    res, want, shape, off = run_core(cfg, forest, frames, build, pause="silent-memory",
+                                     seed=15)
+    check(cfg, build, res, want, shape, len(frames))
+    drv = res["driver"]
+    assert drv["counters"] == {"frames_in": len(frames), "frames_out": len(frames),
+                               "malformed": 0, "bus_errors": 0}
+    assert not any(drv["status"].values())
+    # The silences did stall the results: result lines (40 pixels, a few hundred cycles
+    # apart when the memory answers) at least 5,000 cycles apart somewhere.
+    assert np.diff(res["line_cycles"]).max() > 5000
 
 
 def test_core_forest_rewritten_while_streaming():

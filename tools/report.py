@@ -341,13 +341,32 @@ def sweep(*, out: Path, width: int = 320, height: int = 240, store: str = "ddr",
     return res
 
 
+def _ints(text: str, name: str) -> list[int]:
+    try:
+        v = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"{name} wants comma-separated integers, got {text!r}") from None
+    if not v or min(v) < 0:
+        raise ValueError(f"{name} wants integers >= 0, got {text!r}")
+    return v
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--sim-size wants WxH, got {text!r}") from None
+    return w, h
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tauflow.tools.report", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("what", nargs="?", default="report",
                    choices=["report", "sweep", "throughput", "builds"],
                    help="report (default), sweep, throughput: simulate each of --builds at "
-                        "its target size only (no synthesis; writes throughput.json), or "
+                        "its target size (or --sim-size) only, at each --mem-latency (no "
+                        "synthesis; writes throughput.json), or "
                         "builds: synthesise (and, without --no-sim, simulate) each of "
                         "--builds at its target size, with --ecp5-parts routed on the ECP5 "
                         "(writes builds.json)")
@@ -361,6 +380,10 @@ def main(argv=None) -> int:
                    help="simulated core frame WxH (default the report's frame, 320x240; "
                         "other sizes give the 320x240 figures from the measured per-frame "
                         "fill, see frame_rates)")
+    p.add_argument("--mem-latency", default="0",
+                   help="throughput: cycles the testbench memory adds to every read burst "
+                        "and write response, comma-separated values simulated one after "
+                        "the other (DDR builds; default 0)")
     p.add_argument("--builds", default="default,fast",
                    help="named builds of the builds table, each at its target frame size "
                         "(comma-separated; default default,fast; '' for none)")
@@ -391,15 +414,27 @@ def main(argv=None) -> int:
             from tauflow.model.forest import load_default
             forest = load_default(DEFAULT)
             runs = {}
+            lats = _ints(a.mem_latency, "--mem-latency")
             for n in names:
                 b = BUILDS[n]
-                w, h = b.target.width, b.target.height
-                r = runs[n] = simulate(DEFAULT, forest, b, w, h, frames=a.frames)
-                cpf = sum(r["cycles_per_frame"]) / len(r["cycles_per_frame"])
-                print(f"build {n} {w}x{h}: {r['cycles_per_pixel']:.3f} cycles/pixel over "
-                      f"{len(r['cycles_per_frame'])} whole frames ({a.frames} simulated), "
-                      f"{b.clock_mhz * 1e6 / cpf:.1f} fps at {b.clock_mhz:g} MHz (target "
-                      f"{b.target.fps:g}); latency {r['latency_cycles']:,} cycles")
+                w, h = _size(a.sim_size) if a.sim_size else (b.target.width, b.target.height)
+                at = f"{w}x{h}" + ("" if (w, h) == (b.target.width, b.target.height) else
+                                   f" (not the target's {b.target.width}x{b.target.height})")
+                if lats != [0] and b.frame_store != "ddr":
+                    raise ValueError(f"--mem-latency: build {n} has no external frame store")
+                base = None
+                for lat in lats:
+                    r = simulate(DEFAULT, forest, b, w, h, frames=a.frames, mem_latency=lat)
+                    runs[n if lats == [0] else f"{n}@{lat}"] = r
+                    cpf = sum(r["cycles_per_frame"]) / len(r["cycles_per_frame"])
+                    base = base or r["cycles_per_pixel"]
+                    mem = (f", memory latency {lat} cycles "
+                           f"({r['cycles_per_pixel'] / base:.3f}x of {lats[0]})"
+                           if len(lats) > 1 else "")
+                    print(f"build {n} {at}: {r['cycles_per_pixel']:.3f} cycles/pixel over "
+                          f"{len(r['cycles_per_frame'])} whole frames ({a.frames} simulated), "
+                          f"{b.clock_mhz * 1e6 / cpf:.1f} fps at {b.clock_mhz:g} MHz (target "
+                          f"{b.target.fps:g}); latency {r['latency_cycles']:,} cycles{mem}")
             out.mkdir(parents=True, exist_ok=True)
             (out / "throughput.json").write_text(json.dumps(runs, indent=1))
             print(f"{out}/throughput.json")
@@ -443,9 +478,7 @@ def main(argv=None) -> int:
             stores = ("ddr", "onchip") if a.store == "both" else (a.store,)
             print(f"make report: synthesis route '{a.synth}' "
                   f"({'whole core, one Yosys run' if a.synth == 'full' else 'per stage, summed'})")
-            sim_size = None
-            if a.sim_size:
-                sim_size = tuple(int(v) for v in a.sim_size.lower().split("x"))
+            sim_size = _size(a.sim_size) if a.sim_size else None
             rep = report(out=out, route=a.synth, stores=stores, sim=not a.no_sim,
                          sim_frames_n=a.frames, sim_size=sim_size, timeout=a.timeout,
                          builds=tuple(names),

@@ -28,10 +28,12 @@ def sim_frames(cfg, width: int, height: int, n: int) -> np.ndarray:
 
 
 def simulate(cfg, forest, build, width: int, height: int, frames: int = 3,
-             log=print) -> dict:
+             log=print, mem_latency: int = 0) -> dict:
     """Stream ``frames`` frames through the core under the Verilator-only testbench
     (:func:`tauflow.sim.runner.build_core_exe`); returns the cycles per frame (between
-    result start-of-frames), per pixel, the latency, and the build and run times."""
+    result start-of-frames), per pixel, the latency, and the build and run times.
+    ``mem_latency``: cycles the testbench's memory adds to every read burst and write
+    response (a DDR build's controller latency; :func:`~tauflow.sim.runner.run_core_exe`)."""
     from tauflow.rtl.core import Core
     from tauflow.sim import runner
     core = Core.from_forest(forest, cfg=cfg, width=width, height=height, build=build)
@@ -41,7 +43,8 @@ def simulate(cfg, forest, build, width: int, height: int, frames: int = 3,
     t1 = time.monotonic()
     log(f"  Verilator testbench {exe.parent.parent.name}: {t1 - t0:.0f} s to build")
     px = sim_frames(cfg, width, height, frames)
-    run = runner.run_core_exe(exe, px, frames * width * height, run_name=f"report-{frames}")
+    run = runner.run_core_exe(exe, px, frames * width * height, mem_latency=mem_latency,
+                              run_name=f"report-{frames}-lat{mem_latency}")
     t2 = time.monotonic()
     per_frame = run.cycles_per_frame().astype(int).tolist()
     cycles = int(run.figures["cycles"])
@@ -50,7 +53,7 @@ def simulate(cfg, forest, build, width: int, height: int, frames: int = 3,
     return {"width": width, "height": height, "frames": frames,
             "cycles_per_frame": per_frame,
             "cycles_per_pixel": float(np.mean(per_frame)) / (width * height),
-            "latency_cycles": run.latency, "cycles": cycles,
+            "latency_cycles": run.latency, "cycles": cycles, "mem_latency": mem_latency,
             "build_seconds": round(t1 - t0, 1), "run_seconds": round(t2 - t1, 1),
             "sim_khz": round(cycles / max(t2 - t1, 1e-9) / 1e3, 1)}
 

@@ -73,6 +73,7 @@ void tauflow_counters(tauflow_dev_t *dev, tauflow_counters_t *c)
     c->frames_in = TAUFLOW_GET(RD(FRAMES_IN), FRAMES_IN, COUNT);
     c->frames_out = TAUFLOW_GET(RD(FRAMES_OUT), FRAMES_OUT, COUNT);
     c->malformed = TAUFLOW_GET(RD(MALFORMED), MALFORMED, COUNT);
+    c->bus_errors = TAUFLOW_GET(RD(BUS_ERRORS), BUS_ERRORS, COUNT);
 }
 
 uint32_t tauflow_forest_status(tauflow_dev_t *dev)

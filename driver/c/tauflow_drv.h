@@ -59,7 +59,7 @@ typedef struct tauflow_info {
 } tauflow_info_t;
 
 typedef struct tauflow_counters {
-    uint32_t frames_in, frames_out, malformed;
+    uint32_t frames_in, frames_out, malformed, bus_errors;
 } tauflow_counters_t;
 
 /* STATUS: every sticky bit. */
