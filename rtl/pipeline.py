@@ -56,7 +56,10 @@ class Build:
     replicated, :class:`~.forest.Forest`); ``forest_banks``: 2 double-buffers the node
     memories (a new forest is written into the inactive bank while the video streams and
     committed at a frame boundary), 1 writes in place (only while no video streams);
-    ``frame_store``: ``"onchip"`` (block RAM) or ``"ddr"`` (AXI4 master);
+    ``frame_store``: ``"onchip"`` (block RAM) or ``"ddr"`` (AXI4 master); ``ddr_slots``:
+    chunks the DDR history keeps in flight (:class:`~.ddr_history.DdrHistory`'s
+    ``slots``: more hide a longer memory latency, for ``(nt - 1) * 16 * 16`` bits of
+    buffer each);
     ``downsample``: 1, 2 or 4 (camera frames that much larger than the core's);
     ``debug``: results carry ``vx``, ``vy``, ``div_s`` too; ``clock_mhz``: the clock the
     constraints target; ``target``: the frame size and rate it is built for, whose
@@ -78,6 +81,7 @@ class Build:
     #: External memory by default: on chip, the history (``FrameHistory.memory_bits``) and
     #: the spatial line memories together outgrow an XC7Z045's block RAM at 320x240.
     frame_store: str = "ddr"
+    ddr_slots: int = 2
     downsample: int = 1
     debug: bool = False
     clock_mhz: float = 150.0
@@ -205,7 +209,7 @@ class Pipeline(wiring.Component):
         }
         if build.frame_store == "ddr":
             from .ddr_history import DdrHistory
-            self._ddr = DdrHistory(cfg=cfg, width=width, height=height)
+            self._ddr = DdrHistory(cfg=cfg, width=width, height=height, slots=build.ddr_slots)
             members["m_axi"] = Out(self._ddr.signature.members["m_axi"].signature)
             members["ddr_error"] = Out(1)
             members["ddr_read_error"] = Out(1)

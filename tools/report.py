@@ -384,6 +384,9 @@ def main(argv=None) -> int:
                    help="throughput: cycles the testbench memory adds to every read burst "
                         "and write response, comma-separated values simulated one after "
                         "the other (DDR builds; default 0)")
+    p.add_argument("--ddr-slots", type=int, default=None,
+                   help="throughput: simulate the builds with this many DDR history slots "
+                        "(Build.ddr_slots) instead of their own")
     p.add_argument("--builds", default="default,fast",
                    help="named builds of the builds table, each at its target frame size "
                         "(comma-separated; default default,fast; '' for none)")
@@ -417,6 +420,8 @@ def main(argv=None) -> int:
             lats = _ints(a.mem_latency, "--mem-latency")
             for n in names:
                 b = BUILDS[n]
+                if a.ddr_slots is not None:
+                    b = b.replace(ddr_slots=a.ddr_slots)
                 w, h = _size(a.sim_size) if a.sim_size else (b.target.width, b.target.height)
                 at = f"{w}x{h}" + ("" if (w, h) == (b.target.width, b.target.height) else
                                    f" (not the target's {b.target.width}x{b.target.height})")
@@ -428,7 +433,7 @@ def main(argv=None) -> int:
                     runs[n if lats == [0] else f"{n}@{lat}"] = r
                     cpf = sum(r["cycles_per_frame"]) / len(r["cycles_per_frame"])
                     base = base or r["cycles_per_pixel"]
-                    mem = (f", memory latency {lat} cycles "
+                    mem = (f", {b.ddr_slots} DDR slots, memory latency {lat} cycles "
                            f"({r['cycles_per_pixel'] / base:.3f}x of {lats[0]})"
                            if len(lats) > 1 else "")
                     print(f"build {n} {at}: {r['cycles_per_pixel']:.3f} cycles/pixel over "

@@ -46,7 +46,8 @@ def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
         {"stage": f"frame history ({b.frame_store}) + temporal Gabor",
          "setting": f"mults={b.temporal_mults}",
          "cycles": tg.cycles, "latency": str(tg.latency), "mults": tg.multipliers,
-         "bits": (DdrHistory(cfg=cfg, width=width, height=height).buffer_bits()
+         "bits": (DdrHistory(cfg=cfg, width=width, height=height,
+                             slots=b.ddr_slots).buffer_bits()
                   if b.frame_store == "ddr"
                   else FrameHistory.memory_bits(cfg=cfg, width=width, height=height))},
         {"stage": "spatial energies (both channels)", "setting": f"cycles={b.spatial_cycles}",
