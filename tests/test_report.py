@@ -331,6 +331,20 @@ def test_unknown_build_is_one_line_error(capsys):
     assert err.count("\n") == 1 and "no build named nosuch" in err
 
 
+@pytest.mark.parametrize("args,msg", [
+    (["--mem-latency", "50,x"], "--mem-latency wants comma-separated integers"),
+    (["--mem-latency", "-5"], "--mem-latency wants integers >= 0"),
+    (["--sim-size", "128"], "--sim-size wants WxH"),
+])
+def test_throughput_bad_option_is_one_line_error(capsys, args, msg):
+    """A malformed throughput option: one line on stderr, exit 2, before anything is
+    built or written."""
+    assert report.main(["throughput", "--builds", "fast", *args,
+                        "--out", "/nonexistent/never"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and msg in err
+
+
 def _memories_rtlil(ram_init, rom_init):
     from amaranth.back import rtlil
 
