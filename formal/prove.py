@@ -130,15 +130,7 @@ def registers_progress_harness(table="small", registers_cls=None, k=FAIR) -> Har
     never low ``k`` cycles in a row, nor ``awready`` and ``wready`` both (a write whose
     address and data are in is performed, and both taken again, once its predecessor's
     response is taken).  Both bounds are tight (the covers reach ``k - 1``)."""
-    from tauflow.rtl.axi_lite import Reg, Registers
-    if table == "small":
-        regs, aw = [Reg(n, o, a, w, init=i) for n, o, a, w, i in SMALL_TABLE], 5
-    else:
-        from tauflow.model.config import DEFAULT
-        from tauflow.rtl.core import registers
-        from tauflow.rtl.pipeline import BUILDS
-        regs, aw = registers(DEFAULT, BUILDS["default"], 320, 240), 8
-    r = (registers_cls or Registers)(regs, addr_width=aw)
+    r = _registers(table, registers_cls)
     m, ports = _harness(r)
     bus = r.bus
     fair(m, "bready", bus.bready, k)
@@ -254,8 +246,9 @@ SMALL_TABLE = (("A", 0x0, "ro", 8, 0), ("B", 0x4, "rw", 8, 0x5A), ("C", 0x8, "wo
                ("D", 0xC, "w1c", 4, 0), ("E", 0x14, "rw", 32, 0x1234_5678))
 
 
-def registers_harness(table="small", registers_cls=None) -> Harness:
-    """Registers: the AXI4-Lite slave rules (:func:`axil_slave`)."""
+def _registers(table, registers_cls=None):
+    """The register block of ``table``: ``"small"`` (:data:`SMALL_TABLE`, 5-bit
+    addresses) or the core's (``registers(DEFAULT, default build)``, 8-bit)."""
     from tauflow.rtl.axi_lite import Reg, Registers
     if table == "small":
         regs, aw = [Reg(n, o, a, w, init=i) for n, o, a, w, i in SMALL_TABLE], 5
@@ -264,7 +257,12 @@ def registers_harness(table="small", registers_cls=None) -> Harness:
         from tauflow.rtl.core import registers
         from tauflow.rtl.pipeline import BUILDS
         regs, aw = registers(DEFAULT, BUILDS["default"], 320, 240), 8
-    r = (registers_cls or Registers)(regs, addr_width=aw)
+    return (registers_cls or Registers)(regs, addr_width=aw)
+
+
+def registers_harness(table="small", registers_cls=None) -> Harness:
+    """Registers: the AXI4-Lite slave rules (:func:`axil_slave`)."""
+    r = _registers(table, registers_cls)
     m, ports = _harness(r)
     axil_slave(m, r.bus)
     return Harness(m, ports)
