@@ -58,8 +58,8 @@ class Build:
     committed at a frame boundary), 1 writes in place (only while no video streams);
     ``frame_store``: ``"onchip"`` (block RAM) or ``"ddr"`` (AXI4 master); ``ddr_slots``:
     chunks the DDR history keeps in flight (:class:`~.ddr_history.DdrHistory`'s
-    ``slots``: more hide a longer memory latency, for ``(nt - 1) * 16 * 16`` bits of
-    buffer each);
+    ``slots``: more hide a longer memory latency, for ``nt * burst_pixels`` DoG words of
+    buffer each, :meth:`~.ddr_history.DdrHistory.buffer_bits`);
     ``downsample``: 1, 2 or 4 (camera frames that much larger than the core's);
     ``debug``: results carry ``vx``, ``vy``, ``div_s`` too; ``clock_mhz``: the clock the
     constraints target; ``target``: the frame size and rate it is built for, whose
