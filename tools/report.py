@@ -427,9 +427,11 @@ def main(argv=None) -> int:
                                    f" (not the target's {b.target.width}x{b.target.height})")
                 if lats != [0] and b.frame_store != "ddr":
                     raise ValueError(f"--mem-latency: build {n} has no external frame store")
-                base = None
+                base = exe = None
                 for lat in lats:
-                    r = simulate(DEFAULT, forest, b, w, h, frames=a.frames, mem_latency=lat)
+                    r = simulate(DEFAULT, forest, b, w, h, frames=a.frames, mem_latency=lat,
+                                 exe=exe)
+                    exe = r["exe"]
                     runs[n if lats == [0] else f"{n}@{lat}"] = r
                     cpf = sum(r["cycles_per_frame"]) / len(r["cycles_per_frame"])
                     base = base or r["cycles_per_pixel"]

@@ -28,20 +28,27 @@ def sim_frames(cfg, width: int, height: int, n: int) -> np.ndarray:
 
 
 def simulate(cfg, forest, build, width: int, height: int, frames: int = 3,
-             log=print, mem_latency: int = 0) -> dict:
+             log=print, mem_latency: int = 0, exe=None) -> dict:
     """Stream ``frames`` frames through the core under the Verilator-only testbench
     (:func:`tauflow.sim.runner.build_core_exe`); returns the cycles per frame (between
     result start-of-frames), per pixel, the latency, and the build and run times.
     ``mem_latency``: cycles the testbench's memory adds to every read burst and write
-    response (a DDR build's controller latency; :func:`~tauflow.sim.runner.run_core_exe`)."""
+    response (a DDR build's controller latency; :func:`~tauflow.sim.runner.run_core_exe`).
+    ``exe``: the testbench a previous call returned (``"exe"``) for the same build and
+    size, run again without elaborating the core."""
+    from pathlib import Path
+
     from tauflow.rtl.core import Core
     from tauflow.sim import runner
-    core = Core.from_forest(forest, cfg=cfg, width=width, height=height, build=build)
     t0 = time.monotonic()
-    exe = runner.build_core_exe(core, name=f"core-exe-report-{build.name}-{build.frame_store}"
-                                f"-{cfg.n_trees}t-{width}x{height}")
+    if exe is None:
+        core = Core.from_forest(forest, cfg=cfg, width=width, height=height, build=build)
+        exe = runner.build_core_exe(core, name=f"core-exe-report-{build.name}-"
+                                    f"{build.frame_store}-{cfg.n_trees}t-{width}x{height}")
+        log(f"  Verilator testbench {exe.parent.parent.name}: "
+            f"{time.monotonic() - t0:.0f} s to build")
+    exe = Path(exe)
     t1 = time.monotonic()
-    log(f"  Verilator testbench {exe.parent.parent.name}: {t1 - t0:.0f} s to build")
     px = sim_frames(cfg, width, height, frames)
     run = runner.run_core_exe(exe, px, frames * width * height, mem_latency=mem_latency,
                               run_name=f"report-{frames}-lat{mem_latency}")
@@ -54,6 +61,7 @@ def simulate(cfg, forest, build, width: int, height: int, frames: int = 3,
             "cycles_per_frame": per_frame,
             "cycles_per_pixel": float(np.mean(per_frame)) / (width * height),
             "latency_cycles": run.latency, "cycles": cycles, "mem_latency": mem_latency,
+            "exe": str(exe),
             "build_seconds": round(t1 - t0, 1), "run_seconds": round(t2 - t1, 1),
             "sim_khz": round(cycles / max(t2 - t1, 1e-9) / 1e3, 1)}
 
