@@ -103,11 +103,7 @@ def framer_progress_harness(framer_cls=None, *, width=3, height=2, k=FAIR) -> Ha
     camera may), and a beat in ``o`` waits at most ``k - 1``."""
     from tauflow.rtl.framer import Framer
     f = (framer_cls or Framer)(cfg=small_cfg(), width=width, height=height)
-    m = Module()
-    cd = ClockDomain("sync")
-    m.domains.sync = cd
-    m.submodules.dut = _elaborate_keeping_locals(f, Framer)
-    ports = [cd.clk, cd.rst] + free_inputs(m, f)
+    m, ports = _harness(f, frag=_elaborate_keeping_locals(f, Framer))
     # Invariants of the framer's state (true from reset, and what k-induction needs to
     # rule out unreachable states that pad for longer: padding a whole frame from (0, 0)).
     v = _LOCALS[id(f)]
@@ -202,11 +198,13 @@ class Harness:
     script: list[str] = field(default_factory=list)   # Yosys commands before prep
 
 
-def _harness(dut, name="dut"):
+def _harness(dut, name="dut", frag=None):
+    """A module with the sync domain around ``dut`` (or ``frag``, its elaborated
+    fragment), every input of ``dut`` free; ``(module, ports)``."""
     m = Module()
     cd = ClockDomain("sync")
     m.domains.sync = cd
-    m.submodules[name] = dut
+    m.submodules[name] = dut if frag is None else frag
     return m, [cd.clk, cd.rst] + free_inputs(m, dut)
 
 
