@@ -34,6 +34,17 @@ def _stride_arg(text: str) -> int:
         raise argparse.ArgumentTypeError(f"a power of two (1, 2, 4, ...), got {text!r}") from None
 
 
+def _positive_int(text: str) -> int:
+    """A whole number of at least 1."""
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"a whole number of at least 1, got {text!r}")
+    return v
+
+
 def _noise_arg(kind: str, text: str) -> float:
     """``--noise`` / ``--flicker``: a number :func:`~.sequences.check_noise` accepts."""
     from .sequences import check_noise
@@ -48,9 +59,13 @@ def _noise_arg(kind: str, text: str) -> float:
 
 
 def _strided(args, cfg: Config) -> Config:
-    """``cfg`` on the probe grid ``--stride`` asks for (unchanged without it)."""
+    """``cfg`` on the probe grid ``--stride`` asks for, in the fixed-point order
+    ``--gauss-first`` asks for (unchanged without them)."""
     s = getattr(args, "stride", None)
-    return cfg if s is None else cfg.replace(stride=s)
+    cfg = cfg if s is None else cfg.replace(stride=s)
+    if getattr(args, "gauss_first", False):
+        cfg = cfg.replace(fx=cfg.fx.replace(gauss_first=True))
+    return cfg
 
 
 def _model(args, cfg: Config, method: str = "forest", kind: str | None = None):
@@ -367,6 +382,11 @@ def cmd_fixed(args) -> int:
             print(f"saving: {m / gm:.2f}x fewer multiplications than stride 1; tree "
                   f"compares per camera pixel {oc['grid_tree_compares']:.0f}")
             m = gm
+        if oc["gauss_first"]:
+            ref = fixed.op_counts(cfg.replace(stride=1, fx=cfg.fx.replace(gauss_first=False)))
+            r = ref["used_total"][0]
+            print(f"Gauss first: {r / m:.2f}x fewer multiplications than the temporal-first "
+                  f"order at stride 1 ({r})")
         for cpp, what in ((65, "320x240 at 30 fps, 150 MHz"), (10.8, "640x480 at 60 fps, 200 MHz"),
                           (7.2, "1280x720 at 30 fps, 200 MHz")):
             print(f"multipliers at {cpp} cycles/pixel ({what}): {int(-(-m // cpp))}")
@@ -382,8 +402,12 @@ def cmd_fixed(args) -> int:
         bad = [n for n in args.only or () if n not in VARIANTS]
         if bad:
             raise UsageError(f"unknown sweep variant {bad[0]!r}; known: {', '.join(VARIANTS)}")
-        run_sweep(cfg, Path(args.out), jobs=args.jobs, every=args.every,
-                  only=args.only, progress=not args.quiet)
+        if args.validation is not None:
+            from .widths import run_validation_sweep
+            run_validation_sweep(cfg, Path(args.out), args.validation, args.only)
+        else:
+            run_sweep(cfg, Path(args.out), jobs=args.jobs, every=args.every,
+                      only=args.only, progress=not args.quiet)
     return 0
 
 
@@ -411,6 +435,9 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--stride", type=_stride_arg,
                         help="probe grid: flow and TTC at every N-th pixel of every N-th "
                              "row (a power of two; default 1)")
+        sp.add_argument("--gauss-first", action="store_true",
+                        help="fixed-point model: each channel's spatial Gauss on the DoG "
+                             "frame before the temporal filter (Formats.gauss_first)")
         if jobs:
             sp.add_argument("--jobs", type=int, default=2, help="worker processes")
 
@@ -459,6 +486,10 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="build/fixed", help="image folder or sweep output")
     sp.add_argument("--every", type=int, default=4, help="sweep: every n-th TTC frame")
     sp.add_argument("--only", nargs="+", help="sweep: variants to run")
+    sp.add_argument("--validation", type=_positive_int, metavar="VIEWS",
+                    help="sweep: each variant's distance from the float flow on VIEWS "
+                         "validation views (3 sequences each) instead of Table 1 and "
+                         "Figure 4")
     common(sp)
     sp.set_defaults(func=cmd_fixed)
 

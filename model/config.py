@@ -117,6 +117,24 @@ class Formats:
     #: bits here the mean difference from the float flow doubles on some images); the
     #: two line memories are 29% smaller.
     spatial_mid: Fmt = Fmt(13, 5)
+    #: Where the spatial Gauss of each channel rounds: False (the default and fast
+    #: builds' order), DoG -> temporal Gabor (``temporal``) -> Gauss (``spatial_mid``) ->
+    #: Gabor; True, the Gauss first, on the DoG frame: DoG -> Gauss (``gauss_dog``, each
+    #: channel its own: along y for the horizontal channel, along x for the vertical)
+    #: -> that channel's temporal Gabor (rounded to ``spatial_mid``) -> Gabor.  The
+    #: filters are linear and commute exactly (zero padding included), so the float
+    #: model is the same either way; only the fixed-point roundings move.  Gauss first,
+    #: the horizontal channel's line memory holds DoG-rate words (``ns`` lines of one
+    #: ``gauss_dog`` word a column) instead of ``ns`` lines of every temporal output,
+    #: and on a probe grid (``Config.stride`` s) each channel's Gauss and temporal
+    #: filter run on every s-th line across it only: the order a build for wide frames
+    #: needs (``tauflow fixed ops``).  Not in the RTL yet (``Pipeline`` refuses it).
+    gauss_first: bool = False
+    #: Gauss of the DoG, Gauss-first order only (``gauss_first``): sQ7.4, 12 bits, the
+    #: DoG word's format (a unit-sum positive window cannot leave the DoG's range), so a
+    #: history of these words costs what the DoG history does; wider words measured no
+    #: closer to the float flow on validation sequences (README, "Gauss first").
+    gauss_dog: Fmt = Fmt(12, 4)
     #: Real and imaginary parts of each complex spatial Gabor output.
     spatial: Fmt = Fmt(18, 10)
     #: Fractional bits of log2 in the normalised and opponent features, and the
@@ -155,6 +173,13 @@ class Formats:
     #: Smoothed divergence, 1/frame: what the TTC table compares.
     div: Fmt = Fmt(24, 18)
     ttc_code_bits: int = 6
+
+    @property
+    def temporal_word(self) -> Fmt:
+        """The temporal filter's output word: ``temporal``, or Gauss first
+        (:attr:`gauss_first`) ``spatial_mid`` (the temporal output is then the Gauss
+        pass's)."""
+        return self.spatial_mid if self.gauss_first else self.temporal
 
     @property
     def feature(self) -> Fmt:

@@ -59,7 +59,8 @@ from .pipeline import FloatModel, FrameResult, calibration_of, inside_mask
 
 __all__ = ["FixedModel", "downsample", "downsample_shift", "Taps", "taps", "shifts", "energy_format", "energy_threshold_code",
            "average_terms", "recip_table", "ttc_boundaries", "ttc_codes", "ttc_from_code",
-           "NO_COLLISION", "INVALID", "bounds", "op_counts"]
+           "NO_COLLISION", "INVALID", "bounds", "op_counts", "gauss_dog",
+           "gauss_first_energy", "gabor_energy"]
 
 
 def NO_COLLISION(cfg: Config) -> int:
@@ -117,6 +118,10 @@ def shifts(cfg: Config) -> dict:
         # The window sum is of 2 s div (s = stride, a power of two): log2(2 s) more.
         "div": fx.recip_frac + fx.flow.frac + cfg.stride.bit_length() - fx.div.frac,
     }
+    if fx.gauss_first:   # DoG -> Gauss (gauss_dog) -> temporal (spatial_mid); no "temporal" word
+        del s["spatial_mid"]
+        s["gauss_dog"] = fx.spatial_coef.frac + fx.dog.frac - fx.gauss_dog.frac
+        s["temporal"] = fx.temporal_coef.frac + fx.gauss_dog.frac - fx.spatial_mid.frac
     bad = [k for k, v in s.items() if v < 0]
     if bad:
         raise ValueError(f"formats give a negative shift at {bad}: widen the accumulators")
@@ -245,11 +250,14 @@ def dog(frames: np.ndarray, cfg: Config, trace: dict | None = None) -> np.ndarra
 
 
 def temporal(dogs: np.ndarray, cfg: Config, trace: dict | None = None):
-    """``(re, im)`` codes ``(len(ft_pos), H, W)`` of an ``(nt, H, W)`` window of DoG codes,
-    oldest first; the pair sums and differences are formed once for all frequencies."""
+    """``(re, im)`` codes ``(len(ft_pos), H, W)`` of an ``(nt, H, W)`` window of DoG codes
+    (Gauss first, of one channel's Gauss outputs), oldest first, in
+    ``Formats.temporal_word``; the pair sums and differences are formed once for all
+    frequencies."""
     if dogs.shape[0] != cfg.nt:
         raise ValueError(f"temporal window needs {cfg.nt} frames, got {dogs.shape[0]}")
     fx, tp, sh = cfg.fx, taps(cfg), shifts(cfg)
+    out_fmt = fx.temporal_word
     d = np.asarray(dogs, dtype=np.int64)
     c = cfg.nt // 2
     pair_sum = [d[c + u] + d[c - u] for u in range(1, c + 1)]
@@ -264,9 +272,20 @@ def temporal(dogs: np.ndarray, cfg: Config, trace: dict | None = None):
             b = b + hi[u] * pair_dif[u - 1]
         _trace(trace, "temporal (all fT)", a)
         _trace(trace, "temporal (all fT)", b)
-        re.append(saturate(round_shift(a, sh["temporal"]), fx.temporal))
-        im.append(saturate(round_shift(b, sh["temporal"]), fx.temporal))
+        re.append(saturate(round_shift(a, sh["temporal"]), out_fmt))
+        im.append(saturate(round_shift(b, sh["temporal"]), out_fmt))
     return np.stack(re), np.stack(im)
+
+
+def gauss_dog(dogs: np.ndarray, cfg: Config, axis: str, lines=None,
+              trace: dict | None = None) -> np.ndarray:
+    """Gauss-first order (``Formats.gauss_first``): the spatial Gauss of DoG codes
+    ``(..., H, W)`` along ``axis`` ("y": at rows ``lines``, the horizontal channel's;
+    "x": at columns ``lines``, the vertical channel's), in ``gauss_dog`` codes."""
+    fx, tp, sh = cfg.fx, taps(cfg), shifts(cfg)
+    filt = _rows_filter if axis == "y" else _cols_filter
+    v = _trace(trace, "spatial Gauss of the DoG", filt(tp.gauss, dogs, lines))
+    return saturate(round_shift(v, sh["gauss_dog"]), fx.gauss_dog)
 
 
 def _energies(pr, pi_, qr, qi, cfg, trace=None):
@@ -291,13 +310,15 @@ def _energies(pr, pi_, qr, qi, cfg, trace=None):
 def spatial_energy(re: np.ndarray, im: np.ndarray, cfg: Config, rows=None, cols=None,
                    trace: dict | None = None):
     """Energy codes ``(ex, ey)``, each ``(n_features, R, C)``, feature order as the float
-    model's (``iT * len(fs) + iS``, ``fT`` ascending)."""
+    model's (``iT * len(fs) + iS``, ``fT`` ascending), from the temporal outputs ``re``,
+    ``im`` (the temporal-first order; Gauss first: :func:`gauss_first_energy`)."""
     fx, tp, sh = cfg.fx, taps(cfg), shifts(cfg)
+    if fx.gauss_first:
+        raise ValueError("spatial_energy is the temporal-first order; Formats.gauss_first "
+                         "needs gauss_first_energy")
     _, h, w = re.shape
     rows = np.arange(h) if rows is None else np.asarray(rows)
     cols = np.arange(w) if cols is None else np.asarray(cols)
-    c = cfg.ft_count
-    nfs = len(cfg.fs)
 
     def mid(v):
         _trace(trace, "spatial Gauss", v)
@@ -307,6 +328,31 @@ def spatial_energy(re: np.ndarray, im: np.ndarray, cfg: Config, rows=None, cols=
     hr_, hi_ = mid(_rows_filter(tp.gauss, re, rows)), mid(_rows_filter(tp.gauss, im[1:], rows))
     # Vertical channel: Gauss(x) at the output columns, then Gabor(y).
     vr_, vi_ = mid(_cols_filter(tp.gauss, re, cols)), mid(_cols_filter(tp.gauss, im[1:], cols))
+    return gabor_energy(hr_, hi_, vr_, vi_, cfg, rows, cols, trace)
+
+
+def gauss_first_energy(dogs: np.ndarray, cfg: Config, rows=None, cols=None,
+                       trace: dict | None = None):
+    """:func:`spatial_energy`'s energies in the Gauss-first order
+    (``Formats.gauss_first``) from an ``(nt, H, W)`` window of DoG codes: each channel's
+    Gauss of every frame at the lines it needs (:func:`gauss_dog`), that channel's
+    :func:`temporal`, then the Gabor pass."""
+    _, h, w = dogs.shape
+    rows = np.arange(h) if rows is None else np.asarray(rows)
+    cols = np.arange(w) if cols is None else np.asarray(cols)
+    hr_, hi_ = temporal(gauss_dog(dogs, cfg, "y", rows, trace), cfg, trace)
+    vr_, vi_ = temporal(gauss_dog(dogs, cfg, "x", cols, trace), cfg, trace)
+    return gabor_energy(hr_, hi_[1:], vr_, vi_[1:], cfg, rows, cols, trace)
+
+
+def gabor_energy(hr_, hi_, vr_, vi_, cfg: Config, rows, cols, trace: dict | None = None):
+    """The Gabor pass and energies of :func:`spatial_energy` from each channel's Gauss
+    outputs (``spatial_mid`` codes): the horizontal channel's ``hr_`` ``(len(ft_pos), R,
+    W)`` and ``hi_`` (``fT > 0`` only), along x at ``cols``; the vertical channel's
+    ``vr_``, ``vi_`` ``(., H, C)`` along y at ``rows``."""
+    tp = taps(cfg)
+    c = cfg.ft_count
+    nfs = len(cfg.fs)
     ex = np.empty((2 * c + 1, nfs, len(rows), len(cols)), dtype=np.int64)
     ey = np.empty_like(ex)
     for s in range(nfs):
@@ -411,13 +457,17 @@ def bounds(cfg: Config) -> list[dict]:
     mid2 = add("dog vertical g2", _dot_range(tp.dog2, *px), fx.dog_mid, sh["dog_mid"])
     h1, h2 = _dot_range(tp.dog1, *mid1), _dot_range(tp.dog2, *mid2)
     d = add("dog horizontal g1 - g2", (h1[0] - h2[1], h1[1] - h2[0]), fx.dog, sh["dog"])
+    if fx.gauss_first:
+        d = add("spatial Gauss of the DoG", _dot_range(tp.gauss, *d), fx.gauss_dog,
+                sh["gauss_dog"])
     t = (0, 0)
     for f in range(len(cfg.ft_pos)):
         for part, q in (("re", tp.temporal_re[f]), ("im", tp.temporal_im[f])):
             r = _dot_range(q, *d)
             t = (min(t[0], r[0]), max(t[1], r[1]))
-    t = add("temporal (all fT)", t, fx.temporal, sh["temporal"])
-    m = add("spatial Gauss", _dot_range(tp.gauss, *t), fx.spatial_mid, sh["spatial_mid"])
+    t = add("temporal (all fT)", t, fx.temporal_word, sh["temporal"])
+    m = t if fx.gauss_first else add("spatial Gauss", _dot_range(tp.gauss, *t),
+                                     fx.spatial_mid, sh["spatial_mid"])
     p = (0, 0)
     for s in range(len(cfg.fs)):
         for q in (tp.gabor_re[s], tp.gabor_im[s]):
@@ -466,27 +516,38 @@ def op_counts(cfg: Config) -> dict:
         "energy": (2 * cfg.n_features * 2, 2 * cfg.n_features),
     }
     real_signals = F + (F - 1)              # fT = 0 has no imaginary part
-    used = {
-        "DoG (2 separable Gaussians, pre-add)": (4 * half, 4 * (n - 1) + 1),
-        "temporal Gabor (fT >= 0, pre-add)": ((F - 1) * (half_t + half_t - 1) + half_t,
-                                             2 * (nt // 2) + (F - 1) * (nt - 2) + (nt // 2)),
-        "spatial Gauss (real signals, pre-add)": (2 * real_signals * half_s,
-                                                  2 * real_signals * (ns - 1)),
-        "spatial Gabor (4 real products, pre-add)": (
-            2 * S * ((F - 1) * 2 * (2 * half_s - 1) + (2 * half_s - 1)),
-            2 * S * ((F - 1) * (2 * (2 * ns - 3) + 4) + (2 * ns - 3))),
-        "energy": (2 * S * ((F - 1) * 4 + 2), 2 * S * ((F - 1) * 2 + 1)),
-    }
-    tot = lambda d: (sum(v[0] for v in d.values()), sum(v[1] for v in d.values()))  # noqa: E731
-    # On the probe grid (stride s) per camera pixel: the DoG and the temporal filter still
-    # run at every pixel; the first spatial pass (Gauss along y in the horizontal channel,
-    # along x in the vertical one) only on every s-th line across it; the Gabor pass, the
-    # energies and the trees only at the grid points.
+    temporal_ops = ((F - 1) * (half_t + half_t - 1) + half_t,
+                    2 * (nt // 2) + (F - 1) * (nt - 2) + (nt // 2))
+    dog_ops = (4 * half, 4 * (n - 1) + 1)
+    gabor_ops = (2 * S * ((F - 1) * 2 * (2 * half_s - 1) + (2 * half_s - 1)),
+                 2 * S * ((F - 1) * (2 * (2 * ns - 3) + 4) + (2 * ns - 3)))
+    energy_ops = (2 * S * ((F - 1) * 4 + 2), 2 * S * ((F - 1) * 2 + 1))
     s = cfg.stride
-    rate = (1, 1, 1 / s, 1 / s**2, 1 / s**2)
-    grid = {k: (m * r, a * r) for (k, (m, a)), r in zip(used.items(), rate)}
+    # On the probe grid (stride s), per camera pixel, each stage runs at a rate: the DoG
+    # at every pixel; the Gabor pass, the energies and the trees at the grid points
+    # (1 / s^2).  Temporal first, the temporal filter runs at every pixel and each
+    # channel's Gauss (along y in the horizontal channel, along x in the vertical one)
+    # on every s-th line across it (1 / s); Gauss first (Formats.gauss_first), each
+    # channel's Gauss and its own temporal filter both on every s-th line (1 / s each).
+    if cfg.fx.gauss_first:
+        staged = [("DoG (2 separable Gaussians, pre-add)", dog_ops, 1),
+                  ("spatial Gauss of the DoG (2 ch., pre-add)",
+                   (2 * half_s, 2 * (ns - 1)), 1 / s),
+                  ("temporal Gabor (fT >= 0, pre-add, 2 ch.)",
+                   (2 * temporal_ops[0], 2 * temporal_ops[1]), 1 / s)]
+    else:
+        staged = [("DoG (2 separable Gaussians, pre-add)", dog_ops, 1),
+                  ("temporal Gabor (fT >= 0, pre-add)", temporal_ops, 1),
+                  ("spatial Gauss (real signals, pre-add)",
+                   (2 * real_signals * half_s, 2 * real_signals * (ns - 1)), 1 / s)]
+    staged += [("spatial Gabor (4 real products, pre-add)", gabor_ops, 1 / s**2),
+               ("energy", energy_ops, 1 / s**2)]
+    used = {k: v for k, v, _ in staged}
+    tot = lambda d: (sum(v[0] for v in d.values()), sum(v[1] for v in d.values()))  # noqa: E731
+    grid = {k: (m * r, a * r) for k, (m, a), r in staged}
     return {"direct": direct, "used": used, "direct_total": tot(direct),
             "used_total": tot(used), "stride": s, "grid": grid, "grid_total": tot(grid),
+            "gauss_first": cfg.fx.gauss_first,
             "tree_compares": 2 * cfg.n_trees * cfg.max_depth,
             "grid_tree_compares": 2 * cfg.n_trees * cfg.max_depth / s**2}
 
@@ -533,6 +594,8 @@ class FixedModel:
     inside = FloatModel.inside
 
     def energies(self, dogs, rows=None, cols=None):
+        if self.cfg.fx.gauss_first:
+            return gauss_first_energy(dogs, self.cfg, rows, cols)
         re, im = temporal(dogs, self.cfg)
         return spatial_energy(re, im, self.cfg, rows, cols)
 

@@ -25,7 +25,9 @@ stream needs and does each input frame's work once:
   only the temporal Gabor of that ring, one product per line.  The fixed model keeps
   the hardware's order (its roundings do not commute) and stays bit-identical to the
   NumPy form; the float model differs from it at rounding level (summation order,
-  ``log2`` to two ulp).  ``fast=False`` is the previous NumPy stream, kept as the
+  ``log2`` to two ulp).  Gauss first (``Formats.gauss_first``), the fixed model's
+  rings hold each channel's Gauss of the DoG frames (rounded to ``gauss_dog``) and its
+  temporal outputs go straight to the Gabor pass.  ``fast=False`` is the previous NumPy stream, kept as the
   baseline of ``tauflow bench`` and a reference of ``tests/test_model_stream.py``.
 
 The fixed-point stream computes exactly what :mod:`~tauflow.model.fixed`'s stage
@@ -207,9 +209,15 @@ class _Channel:
             #: ring of the last ``nt`` frames' Gabor products: (line, slot, filter, pixel)
             self.ring = np.zeros((n1, eng.nt, nf2, n2))
         else:
-            #: temporal signals, padded along the Gauss axis
-            self.t = np.zeros((n1, S, self.nb2 * b + L - 1))
-            #: Gauss outputs, padded along the Gabor axis
+            if eng.gauss_first:
+                #: a DoG frame, padded along the Gauss axis (its Gauss goes to the ring)
+                self.dpad = np.zeros((n1, self.nb2 * b + L - 1))
+                self.dg = np.empty((n1, self.nb2, b))
+            else:
+                #: temporal signals, padded along the Gauss axis
+                self.t = np.zeros((n1, S, self.nb2 * b + L - 1))
+            #: Gauss outputs (Gauss first: the temporal outputs), padded along the Gabor
+            #: axis
             self.mid = np.zeros((self.nb1 * b + L - 1, S, self.nb2 * b))
         if eng.fast:
             #: forest inputs, pixel-major (the compiled kernels' layout)
@@ -246,6 +254,15 @@ class _Channel:
 
     def interior(self) -> np.ndarray:
         return self.t[:, :, self.r:self.r + self.n2]
+
+    def gauss_dog(self, d: np.ndarray) -> np.ndarray:
+        """Gauss first (``Formats.gauss_first``): the Gauss of one DoG frame ``d`` (as
+        this channel sees it) along its last axis, in ``gauss_dog`` codes ``(n1, n2)``."""
+        e, r = self.eng, self.r
+        self.dpad[:, r:r + self.n2] = d
+        filter_last(self.dpad, e.mg, self.dg)
+        v = self.dg.reshape(self.n1, -1)[:, :self.n2]
+        return _round_sat(_integral(v.copy()), e.sh["gauss_dog"], e.cfg.fx.gauss_dog)
 
     def gauss_block(self, j: int) -> None:
         b, e = BLOCK, self.eng
@@ -308,6 +325,9 @@ class _Engine:
         self.fixed = bool(model.is_fixed)
         #: float model, fast: the spatial filters before the temporal one (they commute)
         self.commute = fast and not self.fixed
+        #: fixed model in the Gauss-first order: each channel's ring holds its Gauss of
+        #: the DoG frames, and its temporal outputs are the Gabor pass's inputs
+        self.gauss_first = self.fixed and cfg.fx.gauss_first
         self.h, self.w = h, w = shape
         b = BLOCK
         c = cfg.ft_count
@@ -368,8 +388,7 @@ class _Engine:
             return
         fx = cfg.fx
         self._rs = {}
-        for stage, fmt in (("temporal", fx.temporal), ("spatial_mid", fx.spatial_mid),
-                           ("spatial", fx.spatial)):
+        for stage, fmt in self.stage_formats().items():
             s = self.sh[stage]
             self._rs[stage] = (2.0 ** (s - 1) if s > 0 else 0.0, 2.0 ** -s,
                                float(fmt.min), float(fmt.max))
@@ -384,11 +403,19 @@ class _Engine:
                 raise ArithmeticError("a product that should be an exact integer is not")
         self.kernel = kernel
 
+    def stage_formats(self) -> dict:
+        """The output word of each stage :meth:`round_sat` rounds (the fixed model's)."""
+        fx = self.cfg.fx
+        f = {"temporal": fx.temporal_word, "spatial": fx.spatial}
+        if not fx.gauss_first:
+            f["spatial_mid"] = fx.spatial_mid
+        return f
+
     def round_sat(self, v: np.ndarray, stage: str) -> None:
         """In place: check ``v`` integral, then round and saturate it as ``stage``'s
         output (:func:`_integral`, :func:`_round_sat`; compiled when ``fast``)."""
         if not self.fast:
-            _round_sat(_integral(v), self.sh[stage], getattr(self.cfg.fx, stage))
+            _round_sat(_integral(v), self.sh[stage], self.stage_formats()[stage])
             return
         from .kernels import round_sat_checked
         if not round_sat_checked(v.reshape(v.shape[0], v.shape[1], -1), *self._rs[stage]):
@@ -427,16 +454,25 @@ class _Engine:
                     ch.spatial_frame(x, q)
             else:
                 list(pool.map(lambda t: t[0].spatial_frame(t[1], q), tasks))
+        elif self.gauss_first:
+            self.ring[:, q] = self.vert.gauss_dog(d)
+            self.ring_t[:, q] = self.horiz.gauss_dog(d.T)
         else:
             self.ring[:, q] = d
             self.ring_t[:, q] = d.T
         self.count += 1
 
     def temporal(self) -> None:
-        """Temporal Gabor of the rings' window: each channel's S real signals."""
+        """Temporal Gabor of the rings' window: each channel's S real signals (Gauss
+        first, into the Gabor pass's input)."""
         nt, n = self.nt, self.count
         perm = self.wwin[:, (np.arange(nt) - n) % nt]     # column q: ring slot q
         for ring, ch in ((self.ring, self.vert), (self.ring_t, self.horiz)):
+            if self.gauss_first:
+                t = np.matmul(perm, ring)
+                self.round_sat(t, "temporal")
+                ch.mid[ch.r:ch.r + ch.n1, :, :ch.n2] = t
+                continue
             t = ch.interior()
             np.matmul(perm, ring, out=t)
             if self.fixed:
@@ -545,7 +581,8 @@ class _Engine:
             run(lambda t: t[0].commuted_block(t[1]), tasks)
         else:
             self.temporal()
-            run(lambda t: t[0].gauss_block(t[1]), tasks)
+            if not self.gauss_first:
+                run(lambda t: t[0].gauss_block(t[1]), tasks)
             run(lambda t: t[0].gabor_block(t[1]), tasks)
         if self.cfg.cross_channel:
             run(lambda t: self.crossed_block(t[0], hz if t[0] is v else v, t[1]), tasks)

@@ -5,6 +5,8 @@ Each variant narrows (or widens) one group of formats of the default
 same run: the global MAE of the Table 1 protocol (12 Middlebury images) and the pooled
 TTC RMS of Figure 4 (every ``every``-th output frame).  The chosen default is the
 narrowest setting of each group that stays within 2% (relative) of the float model.
+``--validation N`` measures instead, on validation sequences only, each variant's
+per-pixel distance from the float flow (:func:`run_validation_sweep`).
 """
 
 from __future__ import annotations
@@ -12,9 +14,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
+
 from .config import Config, Fmt
 
-__all__ = ["VARIANTS", "variant_formats", "run_sweep"]
+__all__ = ["VARIANTS", "variant_formats", "run_sweep", "run_validation_sweep",
+           "validation_sequences", "float_difference"]
 
 
 def _coef(w):
@@ -59,7 +64,62 @@ VARIANTS = {
     "divergence sQ5.14": {"div": Fmt(20, 14)},
     "log2 6/6 + flow 10 bit together": {"log_frac": 6, "log_mantissa": 6,
                                              **_flow(10, 5)},
+    "Gauss first, Gauss word 12 bit (sQ7.4)": {"gauss_first": True, "gauss_dog": Fmt(12, 4)},
+    "Gauss first, Gauss word 13 bit (sQ7.5)": {"gauss_first": True, "gauss_dog": Fmt(13, 5)},
+    "Gauss first, Gauss word 14 bit (sQ7.6)": {"gauss_first": True, "gauss_dog": Fmt(14, 6)},
+    "Gauss first, Gauss word 16 bit (sQ7.8)": {"gauss_first": True, "gauss_dog": Fmt(16, 8)},
 }
+
+
+def validation_sequences(cfg: Config, views: int) -> list:
+    """Three ``nt``-frame sequences of each of ``views`` validation views (never an
+    evaluation image): a translation, a looming and a rotation."""
+    from . import data, sequences
+    seqs = []
+    for k, (_, img) in enumerate(data.validation_images(views)):
+        seqs.append(sequences.translation(img, 1.3 - 0.5 * k, 0.4 * k - 0.6, cfg.nt).frames)
+        seqs.append(sequences.looming(img, 0.02, cfg.nt).frames)
+        seqs.append(sequences.rotation(img, 0.01, cfg.nt).frames)
+    return seqs
+
+
+def float_difference(model, reference: list, seqs: list) -> dict:
+    """``model``'s flow against the float model's results ``reference`` on ``seqs``:
+    the mean ``|fixed - float|`` (px/frame, both components, where both are valid) and
+    the pixels whose validity differs."""
+    d, n, vd = 0.0, 0, 0
+    for frames, r0 in zip(seqs, reference):
+        r = list(model.run(frames))[-1]
+        ok = r.flow_valid & r0.flow_valid
+        d += float(np.abs(r.vx[ok] - r0.vx[ok]).sum() + np.abs(r.vy[ok] - r0.vy[ok]).sum())
+        n += 2 * int(ok.sum())
+        vd += int((r.flow_valid != r0.flow_valid).sum())
+    return {"mean_abs_diff": d / max(n, 1), "validity_differs": vd}
+
+
+def run_validation_sweep(cfg: Config, out: Path, views: int = 4, only=None) -> dict:
+    """Each variant's :func:`float_difference` on :func:`validation_sequences`, the
+    measure that chooses a word width without an evaluation image
+    (``tauflow fixed sweep --validation N``; ``<out>/sweep-validation.json``)."""
+    from .fixed import FixedModel
+    from .forest import load_default
+    from .pipeline import FloatModel
+
+    forest = load_default(cfg)
+    names = only or list(VARIANTS)
+    seqs = validation_sequences(cfg, views)
+    ref = [list(FloatModel(cfg, forest).run(f))[-1] for f in seqs]
+    rows = {}
+    print(f"{'variant':<40} {'|fixed - float|':>16} {'validity differs':>17}", flush=True)
+    for name in names:
+        r = float_difference(FixedModel(cfg.replace(fx=variant_formats(cfg, name)), forest),
+                             ref, seqs)
+        rows[name] = r
+        print(f"{name:<40} {r['mean_abs_diff']:16.4f} {r['validity_differs']:17d}", flush=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sweep-validation.json").write_text(
+        json.dumps({"views": views, "sequences": len(seqs), "rows": rows}, indent=1) + "\n")
+    return rows
 
 
 def variant_formats(cfg: Config, name: str):

@@ -187,6 +187,9 @@ class Pipeline(wiring.Component):
                  height: int, build: Build = BUILDS["default"]):
         if build.frame_store not in ("onchip", "ddr"):
             raise ValueError(f"frame_store must be 'onchip' or 'ddr', got {build.frame_store!r}")
+        if cfg.fx.gauss_first:
+            raise ValueError("the RTL computes the temporal-first order; Formats.gauss_first "
+                             "(the Gauss on the DoG frame) is in the models only")
         self._cfg, self._qforest, self._cal = cfg, qforest, cal
         self._width, self._height, self._build = width, height, build
         f = build.downsample

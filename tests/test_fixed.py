@@ -130,7 +130,11 @@ def test_ttc_lookup_table():
 
 
 # --- bounds ----------------------------------------------------------------------------
-@pytest.mark.parametrize("cfg", [DEFAULT, small_config()], ids=["default", "small"])
+_GAUSS_FIRST = small_config().replace(fx=small_config().fx.replace(gauss_first=True))
+
+
+@pytest.mark.parametrize("cfg", [DEFAULT, small_config(), _GAUSS_FIRST],
+                         ids=["default", "small", "small-gauss-first"])
 def test_interval_analysis_bounds_every_accumulator(cfg):
     rows = fixed.bounds(cfg)
     assert len(rows) >= 14
@@ -143,10 +147,12 @@ def test_interval_analysis_bounds_every_accumulator(cfg):
     assert by["dog vertical g1"]["hi"] == 255 * int(tp.dog1.sum())
 
 
-def test_bounds_hold_on_extreme_frames():
+@pytest.mark.parametrize("cfg", [small_config(), _GAUSS_FIRST], ids=["small", "gauss-first"])
+def test_bounds_hold_on_extreme_frames(cfg):
     """Every accumulator met on full-swing patterns (checkerboards, edges, binary noise,
-    flicker) lies inside the interval analysis's range; the analysis is not vacuous."""
-    cfg = small_config()
+    flicker) lies inside the interval analysis's range; the analysis is not vacuous.
+    Gauss first (``Formats.gauss_first``) its own stages: the Gauss of the DoG, no
+    Gauss of the temporal outputs."""
     h, w = 40, 48
     yy, xx = np.mgrid[:h, :w]
     rng = np.random.default_rng(4)
@@ -161,9 +167,14 @@ def test_bounds_hold_on_extreme_frames():
     seen = {}
     for fr in patterns:
         d = fixed.dog(fr.astype(np.uint8), cfg, trace=seen)
-        re, im = fixed.temporal(d, cfg, trace=seen)
-        fixed.spatial_energy(re, im, cfg, trace=seen)
+        if cfg.fx.gauss_first:
+            fixed.gauss_first_energy(d, cfg, trace=seen)
+        else:
+            re, im = fixed.temporal(d, cfg, trace=seen)
+            fixed.spatial_energy(re, im, cfg, trace=seen)
     assert set(seen) <= set(by) and len(seen) == 8
+    assert ("spatial Gauss of the DoG" in seen) == cfg.fx.gauss_first
+    assert ("spatial Gauss" in seen) != cfg.fx.gauss_first
     for stage, (lo, hi) in seen.items():
         assert by[stage]["lo"] <= lo and hi <= by[stage]["hi"], stage
     # The patterns reach a good part of each range (the bounds are not loose by 2**k).
