@@ -91,7 +91,8 @@ class Core(wiring.Component):
                     pipeline=Pipeline) -> "Core":
         """The core for a forest: a :class:`~tauflow.model.forest.Forest`, or the path of
         a forest file (``Forest.save``'s ``.npz``), quantised and calibrated exactly as
-        the fixed-point model does it.  ``cfg`` defaults to the forest's configuration.
+        the fixed-point model does it.  ``cfg`` defaults to the forest's configuration;
+        the build's probe grid and order apply to it (:meth:`~.pipeline.Build.config`).
         The model is kept as ``core.model``: the specification the core is tested
         against.  ``make verilog``, ``make report``, ``make formal`` and the tests all
         build their cores here."""
@@ -99,7 +100,7 @@ class Core(wiring.Component):
         from tauflow.model.forest import Forest
         if not isinstance(forest, Forest):
             forest = Forest.load(forest)
-        cfg = forest.config if cfg is None else cfg
+        cfg = build.config(forest.config if cfg is None else cfg)
         model = FixedModel(cfg, forest)
         core = cls(cfg=cfg, qforest=model.qforest, cal=model.cal, width=width,
                    height=height, build=build, pipeline=pipeline)

@@ -108,10 +108,14 @@ class FoldedFilter(wiring.Component):
     registered), exactly
     :func:`tauflow.model.fixed.spatial_energy`.
 
-    **Lanes.**  ``step`` and ``phase`` (along ``x`` only): the outputs are the positions
-    ``phase, phase + step, ...`` of each line (:class:`LanedFilter`); ``depth``: window
-    slots along the axis (at least ``ns``; more let the input run ahead of the output
-    being computed).
+    **Lanes and grids.**  ``step`` and ``phase``: the outputs are the positions ``phase,
+    phase + step, ...`` along the axis: of each line along ``x`` (:class:`LanedFilter`'s
+    lanes, a probe grid's columns), of each frame along ``y`` (a probe grid's rows; the
+    other rows are written and read as window elements only); ``depth``: window slots
+    along the axis (at least ``ns``; more let the input run ahead of the output being
+    computed).  ``nsig``: codes per element (default ``2 len(ft_pos) - 1``, the real
+    temporal signals); ``word``: the Gauss output, ``"spatial_mid"`` or ``"gauss_dog"``
+    (:attr:`~tauflow.model.config.Formats.gauss_first`), its format and shift.
 
     Cycles per output: ``period`` (at least ``ns``; Gabor: at least
     :func:`combine_period`).  The whole datapath holds while the output beat waits.
@@ -121,19 +125,23 @@ class FoldedFilter(wiring.Component):
     i : In(stream.Signature(element_layout(ArrayLayout(code, n_sig))))
         Elements in raster order; framing is regenerated, the input's is not used.
     o : Out(stream.Signature(element_layout(...)))
-        Gauss: ``n_sig`` codes of ``cfg.fx.spatial_mid``; Gabor:
+        Gauss: ``n_sig`` codes of ``word``; Gabor:
         :func:`~.layouts.energies_shape`.  Output ``(y, x)`` in raster order.
     """
 
     def __init__(self, *, cfg: Config, axis: str, kind: str, code, width: int,
                  height: int, period: int = 0, step: int = 1, phase: int = 0,
-                 depth: int = 0, share: bool = False):
+                 depth: int = 0, share: bool = False, nsig: int = 0,
+                 word: str = "spatial_mid"):
         if axis not in ("x", "y") or kind not in ("gauss", "gabor"):
             raise ValueError(f"axis must be x or y and kind gauss or gabor, got {axis}, {kind}")
-        if step < 1 or not 0 <= phase < step or (step > 1 and axis != "x") or phase >= width:
+        length = width if axis == "x" else height
+        if step < 1 or not 0 <= phase < step or phase >= length:
             raise ValueError(f"step {step} / phase {phase}: outputs every step-th position "
-                             "along x only, 0 <= phase < min(step, width)")
-        self._step, self._phase = step, phase
+                             "along the axis, 0 <= phase < min(step, its length)")
+        if word not in ("spatial_mid", "gauss_dog"):
+            raise ValueError(f"the Gauss output word is spatial_mid or gauss_dog, not {word!r}")
+        self._step, self._phase, self._word = step, phase, word
         self._depth = max(depth, cfg.ns)
         if share and kind != "gauss":
             raise ValueError("only the Gauss filter shares its multipliers")
@@ -143,13 +151,13 @@ class FoldedFilter(wiring.Component):
         self._cfg, self._axis, self._kind = cfg, axis, kind
         self._code = Shape.cast(code)
         self._w, self._h = width, height
-        self._nsig = _signals(cfg)[1]
+        self._nsig = nsig or _signals(cfg)[1]
         period = max(period, cfg.ns + 1 if share else cfg.ns)
         if kind == "gabor":
             period = combine_period(cfg, period)
         self._period = period
         fx = cfg.fx
-        out = (data.ArrayLayout(shape_of(fx.spatial_mid), self._nsig) if kind == "gauss"
+        out = (data.ArrayLayout(shape_of(getattr(fx, word)), self._nsig) if kind == "gauss"
                else energies_shape(cfg))
         super().__init__({
             "i": In(stream.Signature(element_layout(data.ArrayLayout(self._code,
@@ -212,7 +220,7 @@ class FoldedFilter(wiring.Component):
         ob = Signal(range(max(B, 2)), name="ob")
         o_end_a = Signal(name="o_end_a")    # oa is the last output position of its line
         m.d.comb += o_end_a.eq(oa >= A - step)
-        obase = Signal(range(N), name="obase", init=phase % N)
+        obase = Signal(range(N), name="obase", init=phase * B % N)
         oy = Signal(range(h), name="oy")
         ca, cb = Signal(range(A), name="ca"), Signal(range(max(B, 2)), name="cb")
         cbase = Signal(range(N), name="cbase")
@@ -271,10 +279,10 @@ class FoldedFilter(wiring.Component):
             with dp.If(ob == B - 1):
                 if step == 1:
                     dp.d.sync += obase.eq(inc(obase))
-                else:       # along x (B = 1): the next output's element, step or a wrap on
+                else:       # the next output's slot: step on, or wrap to the next frame
                     last = phase + step * ((A - 1 - phase) // step)
-                    dp.d.sync += obase.eq(Mux(o_end_a, add(obase, A - last + phase),
-                                              add(obase, step)))
+                    dp.d.sync += obase.eq(Mux(o_end_a, add(obase, (A - last + phase) * B),
+                                              add(obase, step * B)))
                 dp.d.sync += [ob.eq(0), oa.eq(Mux(o_end_a, phase, oa + step))]
                 if along_x:
                     with dp.If(o_end_a):
@@ -433,13 +441,13 @@ class FoldedFilter(wiring.Component):
                 accs[q, bi] = (a_s, a_d)
 
         if self._kind == "gauss":
-            sh = fixed.shifts(cfg)["spatial_mid"]
+            sh = fixed.shifts(cfg)[self._word]
             dp.d.sync += self.o.valid.eq(done5)
             with dp.If(done5):
                 dp.d.sync += [self.o.payload.sof.eq(meta4[0]), self.o.payload.eol.eq(meta4[1])]
                 for q in range(nsig):
                     dp.d.sync += self.o.payload.data[q].eq(
-                        saturate(round_shift(accs[q, 0][0], sh), fx.spatial_mid))
+                        saturate(round_shift(accs[q, 0][0], sh), getattr(fx, self._word)))
         else:
             self._energies(m, dp, accs, done5, meta4, acc_shape)
 
@@ -551,23 +559,47 @@ class LanedFilter(wiring.Component):
     lanes - 1`` in turn, framing regenerated.  No lane waits for another except through
     this order, and every lane has the elements its next output needs no later than the
     lane whose output is due (they are written in raster order), so the lanes cannot
-    deadlock.  ``width`` must be a multiple of ``lanes``.
+    deadlock.  ``width`` must be a multiple of ``lanes``, and along ``x`` a lane's outputs
+    closer than ``ns - 1`` (``lanes * grid < ns - 1``: with windows that no longer
+    overlap the window bookkeeping stalls or repeats an output under some stall
+    patterns, found by random stalls).
+
+    ``grid`` s: the outputs are every s-th position along the axis only (a probe grid,
+    ``Config.stride``): along ``x`` lane ``j`` computes the grid columns ``j (mod
+    lanes)`` (the positions ``s j, s (j + lanes), ...``; ``width`` a multiple of ``s
+    lanes``, and at least ``2 s lanes``: with one output a lane a line the lanes'
+    window bookkeeping stalls), along ``y`` every lane the rows ``0, s, 2 s, ...`` of its columns, with
+    ``ns + s`` lines of window (so that the ``s - 1`` rows between two grid rows are
+    written while the earlier grid row is computed).
+    ``nsig``, ``word``: as :class:`FoldedFilter`'s.
 
     The interface is :class:`FoldedFilter`'s.
     """
 
     def __init__(self, *, cfg: Config, axis: str, kind: str, code, width: int, height: int,
-                 period: int, lanes: int, share: bool = False):
-        if lanes < 1 or width % lanes:
-            raise ValueError(f"lanes must divide the width: {width} x {height}, {lanes} lanes")
+                 period: int, lanes: int, share: bool = False, grid: int = 1, nsig: int = 0,
+                 word: str = "spatial_mid"):
+        along_x = axis == "x"
+        if lanes < 1 or grid < 1 or width % (lanes * grid if along_x else lanes):
+            raise ValueError(f"lanes (times the grid step along x) must divide the width: "
+                             f"{width} x {height}, {lanes} lanes, grid {grid}")
+        if along_x and grid > 1 and width < 2 * lanes * grid:
+            raise ValueError(f"along x on a grid, at least two outputs a lane a line: width "
+                             f"{width} < 2 x {lanes} lanes x grid {grid}")
+        if along_x and lanes * grid > 1 and lanes * grid >= cfg.ns - 1:
+            raise ValueError(f"along x a lane's outputs must be closer than ns - 1 = "
+                             f"{cfg.ns - 1}: {lanes} lanes x grid {grid}")
         self._axis, self._width, self._height = axis, width, height
+        #: output frame: every ``grid``-th position along the axis
+        self._ow, self._oh = (width // grid, height) if along_x else (width, -(-height // grid))
         self._lanes = [
             FoldedFilter(cfg=cfg, axis=axis, kind=kind, code=code,
-                         width=width if axis == "x" else width // lanes, height=height,
-                         period=period, step=lanes if axis == "x" else 1,
-                         phase=j if axis == "x" else 0,
-                         depth=self.x_depth(cfg, lanes) if axis == "x" else 0,
-                         share=share)
+                         width=width if along_x else width // lanes, height=height,
+                         period=period, step=lanes * grid if along_x else grid,
+                         phase=j * grid if along_x else 0,
+                         depth=(self.x_depth(cfg, lanes, grid) if along_x
+                                else cfg.ns + grid if grid > 1 else 0),
+                         share=share, nsig=nsig, word=word)
             for j in range(lanes)]
         sig = self._lanes[0].signature
         super().__init__({"i": sig.members["i"], "o": sig.members["o"]})
@@ -578,15 +610,20 @@ class LanedFilter(wiring.Component):
         return self._lanes[0].period
 
     @staticmethod
-    def x_depth(cfg: Config, lanes: int) -> int:
-        """Window slots of an ``x`` lane: the ``ns + lanes - 1`` elements that the lanes'
-        current outputs read together, and ``lanes`` more so that the input runs on while
-        they are computed."""
-        return cfg.ns + 2 * lanes - 1 if lanes > 1 else cfg.ns
+    def x_depth(cfg: Config, lanes: int, grid: int = 1) -> int:
+        """Window slots of an ``x`` lane: the ``ns + grid (lanes - 1)`` elements that the
+        lanes' current outputs read together, and ``grid lanes`` more so that the input
+        runs on while they are computed."""
+        return cfg.ns + grid * (2 * lanes - 1) if lanes * grid > 1 else cfg.ns
 
     def elaborate(self, platform):
         m = Module()
         lanes, n = self._lanes, len(self._lanes)
+        if n == 1:      # the filter itself (its own framing is the output's)
+            m.submodules.lane0 = f = lanes[0]
+            wiring.connect(m, wiring.flipped(self.i), f.i)
+            wiring.connect(m, f.o, wiring.flipped(self.o))
+            return m
         for j, f in enumerate(lanes):
             m.submodules[f"lane{j}"] = f
             m.d.comb += f.i.payload.eq(self.i.payload)
@@ -610,17 +647,18 @@ class LanedFilter(wiring.Component):
                     with m.If(f.i.valid & f.i.ready):
                         m.d.sync += done[j].eq(1)
         sel = Signal(range(n), name="out_lane")
-        x, y = Signal(range(self._width), name="ox"), Signal(range(self._height), name="oy")
+        ow, oh = self._ow, self._oh
+        x, y = Signal(range(ow), name="ox"), Signal(range(oh), name="oy")
         m.d.comb += [self.o.valid.eq(Array(f.o.valid for f in lanes)[sel]),
                      self.o.payload.data.eq(Array(f.o.payload.data for f in lanes)[sel]),
                      self.o.payload.sof.eq((x == 0) & (y == 0)),
-                     self.o.payload.eol.eq(x == self._width - 1)]
+                     self.o.payload.eol.eq(x == ow - 1)]
         for j, f in enumerate(lanes):
             m.d.comb += f.o.ready.eq(self.o.ready & (sel == j))
         with m.If(self.o.valid & self.o.ready):
             m.d.sync += sel.eq(Mux(sel == n - 1, 0, sel + 1))
-            with m.If(x == self._width - 1):
-                m.d.sync += [x.eq(0), y.eq(Mux(y == self._height - 1, 0, y + 1))]
+            with m.If(x == ow - 1):
+                m.d.sync += [x.eq(0), y.eq(Mux(y == oh - 1, 0, y + 1))]
             with m.Else():
                 m.d.sync += x.eq(x + 1)
         return m

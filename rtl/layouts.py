@@ -121,11 +121,11 @@ __all__ += ["features_layout", "forest_in_layout", "node_layout"]
 # --- temporal Gabor (frame_history.py, temporal_gabor.py) -------------------------------
 
 def temporal_layout(cfg) -> data.StructLayout:
-    """Temporal Gabor outputs of a pixel: ``re[f]``, ``im[f]`` (``cfg.fx.temporal``) for
+    """Temporal Gabor outputs of a pixel: ``re[f]``, ``im[f]`` (``cfg.fx.temporal_word``) for
     each non-negative frequency ``cfg.ft_pos[f]`` (``im[0]``, at ``fT = 0``, is always 0),
     and ``full``: the ``cfg.nt``-frame window behind them was all input (before that the
     codes are don't-care)."""
-    t = data.ArrayLayout(shape_of(cfg.fx.temporal), len(cfg.ft_pos))
+    t = data.ArrayLayout(shape_of(cfg.fx.temporal_word), len(cfg.ft_pos))
     return framed({"re": t, "im": t, "full": 1})
 
 

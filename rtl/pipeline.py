@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from amaranth.hdl import Cat, Module, Mux, unsigned
@@ -21,6 +22,7 @@ from .features import Features
 from .forest import Forest
 from .frame_sync import BankSwitch, FrameLatch, FrameValidity
 from .framer import FrameError, Framer
+from .gauss_first import GaussSplit, GridGabor, check_grid, grid_lanes
 from .layouts import pixel_layout, result_layout
 from .smooth import Smooth
 from .streams import StreamRegister, queue
@@ -63,7 +65,12 @@ class Build:
     ``downsample``: 1, 2 or 4 (camera frames that much larger than the core's);
     ``debug``: results carry ``vx``, ``vy``, ``div_s`` too; ``clock_mhz``: the clock the
     constraints target; ``target``: the frame size and rate it is built for, whose
-    cycle budget (:attr:`budget`) every stage's schedule must meet.
+    cycle budget (:attr:`budget`) every stage's schedule must meet; ``stride`` and
+    ``gauss_first``: the probe grid (``Config.stride``) and the fixed-point order
+    (``Formats.gauss_first``) the build computes, applied to the configuration by
+    :meth:`config` (1 and False leave it as it is).  Gauss first the spatial stage is
+    :mod:`.gauss_first`'s, ``spatial_cycles`` per camera pixel sizing both its Gauss
+    and its Gabor lanes, and ``feature_cycles`` and the forest count per grid point.
     """
 
     name: str = "default"
@@ -86,6 +93,16 @@ class Build:
     debug: bool = False
     clock_mhz: float = 150.0
     target: Target = Target()
+    stride: int = 1
+    gauss_first: bool = False
+
+    def config(self, cfg: Config) -> Config:
+        """``cfg`` with the build's probe grid and Gauss-first order."""
+        if self.stride != 1:
+            cfg = cfg.replace(stride=self.stride)
+        if self.gauss_first:
+            cfg = cfg.replace(fx=cfg.fx.replace(gauss_first=True))
+        return cfg
 
     @property
     def budget(self) -> float:
@@ -100,12 +117,18 @@ class Build:
 #: The named builds: ``default`` for 320 x 240 at 30 fps at 150 MHz, ``fast`` for 640 x 480
 #: at 60 fps at 200 MHz (every stage within the budget: the spatial stage in four folded
 #: lanes, three pixels in the forest; its three node-memory copies per tree are not
-#: double-buffered, to save block RAM).
+#: double-buffered, to save block RAM), ``hd`` for 1280 x 720 at 30 fps at 200 MHz on
+#: the stride-2 probe grid in the Gauss-first order (the spatial stage of
+#: :mod:`.gauss_first`: its Gauss and Gabor lanes sized by ``spatial_cycles``; the
+#: features and the forest at the grid points, a quarter of the pixels).
 BUILDS = {
     "default": Build(),
     "fast": Build(name="fast", dog_mults=3, temporal_mults=14, spatial_cycles=11,
                   feature_cycles=9, walkers=2, lanes=3, forest_banks=1, clock_mhz=200.0,
                   target=Target(640, 480, 60.0)),
+    "hd": Build(name="hd", dog_mults=4, temporal_mults=18, spatial_cycles=7,
+                feature_cycles=28, walkers=2, lanes=1, forest_banks=2, clock_mhz=200.0,
+                target=Target(1280, 720, 30.0), stride=2, gauss_first=True),
 }
 
 
@@ -188,8 +211,7 @@ class Pipeline(wiring.Component):
         if build.frame_store not in ("onchip", "ddr"):
             raise ValueError(f"frame_store must be 'onchip' or 'ddr', got {build.frame_store!r}")
         if cfg.fx.gauss_first:
-            raise ValueError("the RTL computes the temporal-first order; Formats.gauss_first "
-                             "(the Gauss on the DoG frame) is in the models only")
+            check_grid(cfg, width, height)
         self._cfg, self._qforest, self._cal = cfg, qforest, cal
         self._width, self._height, self._build = width, height, build
         f = build.downsample
@@ -260,12 +282,25 @@ class Pipeline(wiring.Component):
         m.submodules.downsample = down = Downsample(cfg=cfg, width=cw, height=ch,
                                                     factor=b.downsample)
         m.submodules.dog = dog = DoG(cfg=cfg, width=w, height=h, mults=b.dog_mults)
+        gauss_first = cfg.fx.gauss_first
+        front = dog.o
+        if gauss_first:     # each channel's Gauss before the history (rtl/gauss_first.py)
+            gl = grid_lanes(cfg, w, math.ceil(cfg.ns / (cfg.stride * b.spatial_cycles)))
+            m.submodules.gauss = gs = GaussSplit(cfg=cfg, width=w, height=h, x_lanes=gl,
+                                                 y_lanes=gl)
+            wiring.connect(m, dog.o, gs.i)
+            front = gs.o
         ext = b.frame_store == "ddr"
         m.submodules.temporal = tg = TemporalGabor(cfg=cfg, width=w, height=h,
                                                    mults=b.temporal_mults,
                                                    history="external" if ext else "onchip")
-        m.submodules.spatial = sp = spatial_stage(cfg, b.spatial_cycles, b.spatial_form)(
-            cfg=cfg, width=w, height=h, cycles=b.spatial_cycles)
+        if gauss_first:
+            period = GridGabor.period_of(cfg=cfg)
+            sl = grid_lanes(cfg, w, math.ceil(period / (cfg.stride**2 * b.spatial_cycles)))
+            m.submodules.spatial = sp = GridGabor(cfg=cfg, width=w, height=h, lanes=sl)
+        else:
+            m.submodules.spatial = sp = spatial_stage(cfg, b.spatial_cycles, b.spatial_form)(
+                cfg=cfg, width=w, height=h, cycles=b.spatial_cycles)
         m.submodules.features = ft = Features(cfg=cfg, cycles=b.feature_cycles)
         m.submodules.forest = fo = Forest(cfg, self._qforest, walkers=b.walkers, lanes=b.lanes,
                                           banks=b.forest_banks)
@@ -279,14 +314,14 @@ class Pipeline(wiring.Component):
         wiring.connect(m, down.o, dog.i)
         if ext:
             m.submodules.history = hist = self._ddr
-            wiring.connect(m, dog.o, hist.i)
+            wiring.connect(m, front, hist.i)
             wiring.connect(m, hist.o, tg.i)
             wiring.connect(m, hist.m_axi, wiring.flipped(self.m_axi))
             m.d.comb += [self.ddr_error.eq(hist.error),
                          self.ddr_read_error.eq(hist.read_error),
                          self.ddr_write_error.eq(hist.write_error)]
         else:
-            wiring.connect(m, dog.o, tg.i)
+            wiring.connect(m, front, tg.i)
         wiring.connect(m, tg.o, sp.i)
         # The feature stage keeps each beat on its input for its cycles per pixel; the
         # spatial stage holds while its output waits: without this register the two take
@@ -313,7 +348,8 @@ class Pipeline(wiring.Component):
         else:
             m.d.comb += [fo.wr_en.eq(self.wr_en), self.forest_writable.eq(1)]
 
-        m.submodules.border = border = BorderMask(cfg=cfg, width=w, height=h)
+        m.submodules.border = border = BorderMask(cfg=cfg, width=w, height=h,
+                                                  grid_input=gauss_first)
         wiring.connect(m, fo.o, border.i)
         flow = border.o
         # Debug: the flow waits in a FIFO for its pixel's result (fork here, join below).

@@ -74,7 +74,7 @@ class TemporalGabor(wiring.Component):
     With one product per multiplier (``cycles == 1``) the coefficient is a constant and
     no sequencing is left.  Partial sums of an output from several multipliers meet in a
     registered adder tree; the result is shifted right by
-    ``s = fixed.shifts(cfg)["temporal"]`` and saturated to ``cfg.fx.temporal`` in the
+    ``s = fixed.shifts(cfg)["temporal"]`` and saturated to ``cfg.fx.temporal_word`` in the
     output register.  All sums are exact (operand, coefficient, product and accumulator
     widths follow from the formats and taps).
 
@@ -334,7 +334,7 @@ class TemporalGabor(wiring.Component):
                 continue
             tot, lv = sum_tree(dp, [hold[li, o] for li in contrib], name=f"tree{o}")
             tot = delay(dp, tot, levels - lv, name=f"tree{o}_pad")
-            dp.d.sync += part[field].eq(saturate(tot >> s, fx.temporal))
+            dp.d.sync += part[field].eq(saturate(tot >> s, fx.temporal_word))
 
         vt = delay(dp, done[4], levels, name="vt")
         full_t, sof_t, eol_t = (delay(dp, x, levels, name=f"{n}t")

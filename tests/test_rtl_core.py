@@ -582,16 +582,21 @@ def test_core_forest_rewritten_while_streaming():
     assert [c for _, c in res["irq_events"]] == [["forest_committed"]]
 
 
-def test_core_probe_grid_verilator_testbench():
+@pytest.mark.parametrize("gauss_first", [False, True], ids=["temporal-first", "gauss-first"])
+def test_core_probe_grid_verilator_testbench(gauss_first):
     """The core at stride 2 (``Config.stride``) in the Verilator-only testbench, DDR
     frame store, random stalls on every port: one result beat per probe-grid point
-    (28x22 for 56x44 camera pixels), framed on the grid, bit for bit the model's."""
+    (28x22 for 56x44 camera pixels), framed on the grid, bit for bit the model's.  Gauss
+    first (``Build.gauss_first``) the history holds each channel's Gauss words in the
+    grid stage's order (:func:`~tauflow.rtl.gauss_first.combined_order`)."""
     cfg, forest = small_forest()
-    cfg = cfg.replace(stride=2)
-    build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
+    build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True, stride=2,
+                          gauss_first=gauss_first)
+    cfg = build.config(cfg)
     h, w = 44, 56
     frames = frames_of("looming", cfg, cfg.nt + 2, h, w)
-    exe = core_exe(cfg, forest, build, w, h, "core-exe-small-quick-ddr-s2")
+    exe = core_exe(cfg, forest, build, w, h,
+                   "core-exe-small-quick-ddr-s2" + ("-gf" if gauss_first else ""))
     n = len(frames)
     res = runner.run_core_exe(exe, frames, n * 22 * 28, seed=5, run_name="s5")
     want, _ = expected_results(cfg, forest, frames, True)

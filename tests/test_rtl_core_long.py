@@ -1,5 +1,6 @@
 """Long regression (``make regress``): the named builds at their target frame sizes (the
-default core at 320 x 240, the fast one at 640 x 480, and at 128 x 96) on the Army
+default core at 320 x 240, the fast one at 640 x 480, the hd one at 1280 x 720 on its
+stride-2 grid; the fast and hd builds on small frames too) on the Army
 looming sequence of the paper's Figure 4, through the Verilator-only testbench.
 
 The core of each build with debug results (flow and smoothed divergence on the
@@ -37,6 +38,8 @@ ARMY = [  # (build, width, height): each build at its target's frame size, and t
     pytest.param("default", 320, 240, id="default-320x240"),
     pytest.param("fast", 640, 480, id="fast-640x480"),
     pytest.param("fast", 128, 96, id="fast-128x96"),
+    pytest.param("hd", 1280, 720, id="hd-1280x720"),
+    pytest.param("hd", 160, 96, id="hd-160x96"),
 ]
 
 
@@ -52,17 +55,19 @@ def test_army(build_name, w, h):
     n, h, w = frames.shape
     dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
     model = dut.model
+    cfg = model.cfg                      # the build's probe grid and order applied
+    gh, gw = cfg.grid_shape(h, w)        # one result a grid point
     exe = runner.build_core_exe(dut, name=f"core-exe-{build_name}-{w}x{h}")
-    res = runner.run_core_exe(exe, frames, n * h * w, run_name="army")
+    res = runner.run_core_exe(exe, frames, n * gh * gw, run_name="army")
 
     lay = out_layout(cfg, True)
     codes = (res.tdata >> np.uint64(lay["ttc"].offset)) & np.uint64((1 << lay["ttc"].width) - 1)
-    codes = codes.astype(np.int64).reshape(n, h, w)
+    codes = codes.astype(np.int64).reshape(n, gh, gw)
 
     def field(name):
         f = lay[name]
         v = ((res.tdata >> np.uint64(f.offset)) & np.uint64((1 << f.width) - 1)).astype(np.int64)
-        return np.where(v >= 1 << (f.width - 1), v - (1 << f.width), v).reshape(n, h, w)
+        return np.where(v >= 1 << (f.width - 1), v - (1 << f.width), v).reshape(n, gh, gw)
 
     vx, vy, ds = field("vx"), field("vy"), field("div_s")
     assert (codes[:cfg.nt - 1] == fixed.INVALID(cfg)).all()

@@ -135,6 +135,23 @@ def test_pipeline_probe_grid():
     assert valid.any() and (~valid[want["known"]]).any()
 
 
+def test_pipeline_gauss_first_grid():
+    """The Gauss-first grid stage (``Build.gauss_first``, stride 2) in the pipeline on a
+    56x44 frame: each channel's Gauss before the frame history, the Gabor passes at the
+    grid points, the features and the forest on the 28x22 grid only; flow, smoothed
+    divergence and TTC bit for bit the Gauss-first fixed-point model's, under random
+    stalls."""
+    cfg, forest = small_forest()
+    build = QUICK.replace(name="quick-gf", stride=2, gauss_first=True, debug=True)
+    cfg = build.config(cfg)
+    frames = frames_of("looming", cfg, cfg.nt + 2, 44, 56)
+    res, want, shape = run_pipeline(cfg, forest, frames, build, stall="random", seed=6)
+    assert shape == (22, 28)
+    check(res, want, shape)
+    known = want["known"]
+    assert (want["vx"][known] != 0).mean() > 0.3 and want["valid"].any()
+
+
 def test_pipeline_throughput():
     """Steady-state cycles per pixel equal the slowest stage's, and the first result's
     latency, measured without stalls (printed for the record)."""

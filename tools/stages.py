@@ -28,16 +28,38 @@ from tauflow.rtl.ttc_lut import TtcLut
 
 __all__ = ["table", "main"]
 
-def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
+def table(cfg: Config, width: int, height: int, build) -> list[dict]:
+    """One row per stage of ``build`` (a name of ``BUILDS`` or a ``Build``) at ``width`` x
+    ``height``: ``stage``, ``setting``, ``cycles`` (per camera pixel), ``latency``,
+    ``mults``, ``bits``."""
     from tauflow.rtl.features import Features
     from tauflow.rtl.forest import Forest, forest_worst_case
 
-    b = BUILDS[build]
+    b = BUILDS[build] if isinstance(build, str) else build
+    cfg = b.config(cfg)
     fw, fl = b.walkers, b.lanes
     fcyc, flat = forest_worst_case(cfg.max_depth, fw, fl)
     tg = TemporalGabor(cfg=cfg, width=width, height=height, mults=b.temporal_mults)
     ft = Features(cfg=cfg, cycles=b.feature_cycles)
-    sp = spatial_stage(cfg, b.spatial_cycles, b.spatial_form)
+    # Gauss first the stages after the spatial one see a grid point per s^2 pixels: their
+    # cycles per camera pixel are their cycles per beat over s^2
+    per = cfg.stride ** 2 if cfg.fx.gauss_first else 1
+
+    def px(c):
+        c = c / per
+        return round(c, 2) if c % 1 else int(c)
+
+    if cfg.fx.gauss_first:
+        spatial = _gauss_first_rows(cfg, width, b)
+    else:
+        sp = spatial_stage(cfg, b.spatial_cycles, b.spatial_form)
+        spatial = [
+            {"stage": "spatial energies (both channels)", "setting": f"cycles={b.spatial_cycles}",
+             "cycles": sp.cycles_per_pixel(cfg=cfg, cycles=b.spatial_cycles),
+             "latency": "data-dependent (line windows)",
+             "mults": sp.multipliers_of(cfg=cfg, cycles=b.spatial_cycles),
+             "bits": sp.memory_bits(cfg=cfg, width=width, cycles=b.spatial_cycles)}]
+    gw = -(-width // cfg.stride)
     return [
         {"stage": "DoG", "setting": f"mults={b.dog_mults}",
          "cycles": DoG.cycles_per_pixel(cfg=cfg, mults=b.dog_mults),
@@ -50,24 +72,52 @@ def table(cfg: Config, width: int, height: int, build: str) -> list[dict]:
                              slots=b.ddr_slots).buffer_bits()
                   if b.frame_store == "ddr"
                   else FrameHistory.memory_bits(cfg=cfg, width=width, height=height))},
-        {"stage": "spatial energies (both channels)", "setting": f"cycles={b.spatial_cycles}",
-         "cycles": sp.cycles_per_pixel(cfg=cfg, cycles=b.spatial_cycles),
-         "latency": "data-dependent (line windows)",
-         "mults": sp.multipliers_of(cfg=cfg, cycles=b.spatial_cycles),
-         "bits": sp.memory_bits(cfg=cfg, width=width, cycles=b.spatial_cycles)},
+        *spatial,
         {"stage": "features (log2)", "setting": f"cycles={b.feature_cycles}",
-         "cycles": ft.cycles, "latency": str(ft.latency), "mults": 0,
+         "cycles": px(ft.cycles), "latency": str(ft.latency), "mults": 0,
          "bits": 5 * (1 << cfg.fx.log_mantissa) * cfg.fx.log_frac},
         {"stage": f"forest ({cfg.n_trees} tree engines)", "setting": f"w={fw} l={fl} b={b.forest_banks}",
-         "cycles": round(fcyc, 2) if fcyc % 1 else int(fcyc), "latency": f"{flat} (worst case)",
+         "cycles": px(fcyc), "latency": f"{flat} (worst case)",
          "mults": 0, "bits": Forest.memory_bits(cfg, walkers=fw, lanes=fl, banks=b.forest_banks)},
-        {"stage": "divergence", "setting": "", "cycles": 1, "latency": "4 after pixel (y+1, x+1)",
-         "mults": 0, "bits": 2 * width * (cfg.fx.flow.width + 1)},
-        {"stage": "smoothing (NS x NS)", "setting": "", "cycles": 1,
+        {"stage": "divergence", "setting": "", "cycles": px(1), "latency": "4 after pixel (y+1, x+1)",
+         "mults": 0, "bits": 2 * gw * (cfg.fx.flow.width + 1)},
+        {"stage": "smoothing (NS x NS)", "setting": "", "cycles": px(1),
          "latency": f"{Smooth.min_latency(cfg)} after pixel (y+r, x+r)", "mults": 1,
          "bits": None},
-        {"stage": "TTC table", "setting": "", "cycles": 1, "latency": str(TtcLut.latency(cfg)),
+        {"stage": "TTC table", "setting": "", "cycles": px(1), "latency": str(TtcLut.latency(cfg)),
          "mults": 0, "bits": 0},
+    ]
+
+
+def _gauss_first_rows(cfg: Config, width: int, b) -> list[dict]:
+    """The Gauss-first grid stage's two parts (:mod:`tauflow.rtl.gauss_first`), with the
+    lanes the pipeline gives them."""
+    import math
+
+    from tauflow.rtl.folded import LanedFilter, combine_plan
+    from tauflow.rtl.gauss_first import GaussSplit, GridGabor, grid_lanes
+    from tauflow.rtl.spatial_energy import _signals
+
+    s, nsig = cfg.stride, _signals(cfg)[1]
+    gl = grid_lanes(cfg, width, math.ceil(cfg.ns / (s * b.spatial_cycles)))
+    period = GridGabor.period_of(cfg=cfg)
+    sl = grid_lanes(cfg, width, math.ceil(period / (s * s * b.spatial_cycles)))
+    word = cfg.fx.spatial_mid.width * nsig
+    # the vertical channel's line memory (ns + s lines of the grid columns), its input
+    # queue (a row), the horizontal channel's row windows
+    gabor_bits = ((cfg.ns + s) * (width // s) + width // s + 16
+                  + sl * LanedFilter.x_depth(cfg, sl, s)) * word
+    return [
+        {"stage": "Gauss of the DoG (both channels)", "setting": f"lanes={gl}",
+         "cycles": round(GaussSplit.cycles_per_pixel(cfg=cfg, x_lanes=gl, y_lanes=gl), 2),
+         "latency": "data-dependent (line windows)", "mults": 2 * gl,
+         "bits": GaussSplit.memory_bits(cfg=cfg, width=width, x_lanes=gl)
+                 + (width // s + width + 16) * cfg.fx.dog.width},
+        {"stage": "Gabor energies at the grid points", "setting": f"lanes={sl}",
+         "cycles": round(GridGabor.cycles_per_pixel(cfg=cfg, lanes=sl), 2),
+         "latency": "data-dependent (line windows)",
+         "mults": 2 * sl * (nsig * len(cfg.fs) + combine_plan(cfg, period)[0]),
+         "bits": gabor_bits},
     ]
 
 
@@ -77,11 +127,12 @@ def main(argv=None) -> int:
     for build, b in BUILDS.items():
         width, height, budget = b.target.width, b.target.height, b.budget
         rows = table(DEFAULT, width, height, build)
+        grid = f"; probe grid, stride {b.stride}, Gauss first" if b.gauss_first else ""
         worst = max(r["cycles"] for r in rows)
         print(f"{build} build ({width}x{height} at {b.target.fps:g} fps, {b.clock_mhz:g} MHz; "
               f"budget {budget:.2f} cycles/pixel): "
               f"slowest stage {worst} cycles/pixel -> "
-              f"{'meets' if worst <= budget else 'MISSES'} the budget")
+              f"{'meets' if worst <= budget else 'MISSES'} the budget{grid}")
         print(f"  {'stage':<34} {'setting':<12} {'cyc/px':>6} {'mults':>6} {'mem bits':>10}  latency")
         for r in rows:
             bits = "" if r["bits"] is None else f"{r['bits']:,}"

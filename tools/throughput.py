@@ -50,7 +50,8 @@ def simulate(cfg, forest, build, width: int, height: int, frames: int = 3,
     exe = Path(exe)
     t1 = time.monotonic()
     px = sim_frames(cfg, width, height, frames)
-    run = runner.run_core_exe(exe, px, frames * width * height, mem_latency=mem_latency,
+    gh, gw = build.config(cfg).grid_shape(height, width)     # one result a grid point
+    run = runner.run_core_exe(exe, px, frames * gw * gh, mem_latency=mem_latency,
                               run_name=f"report-{frames}-lat{mem_latency}")
     t2 = time.monotonic()
     per_frame = run.cycles_per_frame().astype(int).tolist()
@@ -74,6 +75,11 @@ def stage_cycles(cfg, build, width: int, height: int) -> dict[str, float]:
     from tauflow.rtl.folded import spatial_stage
     from tauflow.rtl.forest import forest_worst_case
     from tauflow.rtl.temporal_gabor import TemporalGabor
+    if build.config(cfg).fx.gauss_first:    # the grid stage's rows, per camera pixel
+        from .stages import table
+        return {r["stage"]: r["cycles"] for r in table(cfg, width, height, build)
+                if r["mults"] or "features" in r["stage"] or "forest" in r["stage"]
+                if "smoothing" not in r["stage"]}
     fc, _ = forest_worst_case(cfg.max_depth, build.walkers, getattr(build, "lanes", 1))
     return {"dog": DoG.cycles_per_pixel(cfg=cfg, mults=build.dog_mults),
             "temporal": TemporalGabor.cycles_per_pixel(cfg=cfg, mults=build.temporal_mults),
