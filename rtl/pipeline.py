@@ -126,7 +126,7 @@ BUILDS = {
     "fast": Build(name="fast", dog_mults=3, temporal_mults=14, spatial_cycles=11,
                   feature_cycles=9, walkers=2, lanes=3, forest_banks=1, clock_mhz=200.0,
                   target=Target(640, 480, 60.0)),
-    "hd": Build(name="hd", dog_mults=4, temporal_mults=18, spatial_cycles=7,
+    "hd": Build(name="hd", dog_mults=5, temporal_mults=18, spatial_cycles=7,
                 feature_cycles=28, walkers=2, lanes=1, forest_banks=2, clock_mhz=200.0,
                 target=Target(1280, 720, 30.0), stride=2, gauss_first=True),
 }
@@ -144,8 +144,12 @@ class Pipeline(wiring.Component):
     The border mask clears the validity of flow within ``cfg.margin`` of the frame edge
     (:func:`tauflow.model.pipeline.inside_mask`) and, at ``cfg.stride`` s > 1, passes
     the probe grid's beats only: the divergence, smoothing and table then work on
-    frames of ``grid_size`` (every stage before them still computes every pixel; the
-    spatial stage does not yet skip the work off the grid).
+    frames of ``grid_size``.  Temporal first every stage before the mask computes every
+    pixel.  Gauss first (``Formats.gauss_first``, ``Build.gauss_first``; stride 2):
+    DoG -> :class:`~.gauss_first.GaussSplit` (each channel's Gauss at the grid lines) ->
+    frame history and temporal filter (of those words) ->
+    :class:`~.gauss_first.GridGabor` (the Gabor passes at the grid points) -> features,
+    forest and border mask on the grid's beats only.
 
     Result ``k`` of frame ``n`` is the model's result (``FixedModel.run``) for the window
     of frames ``n - nt + 1 .. n`` at pixel (grid point) ``k``.  Frames ``0 .. nt - 2`` after reset have

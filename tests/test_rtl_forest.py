@@ -420,8 +420,10 @@ def test_forest_worst_case_throughput():
 
 
 def test_stages_fast_build_meets_budget(capsys):
-    """``make stages``: both builds meet their cycles-per-pixel budget."""
+    """``make stages``: every named build meets its cycles-per-pixel budget."""
+    from tauflow.rtl.pipeline import BUILDS
     from tauflow.tools import stages
     assert stages.main([]) == 0
     lines = [ln for ln in capsys.readouterr().out.splitlines() if " build (" in ln]
-    assert len(lines) == 2 and all(ln.endswith("meets the budget") for ln in lines)
+    assert len(lines) == len(BUILDS) == 3
+    assert all("meets the budget" in ln and "MISSES" not in ln for ln in lines)

@@ -191,3 +191,23 @@ def test_grid_gabor_slow_input():
                                rows, cols)
     assert len(got) == rows.size * cols.size
     assert got == ex.reshape(ex.shape[0], -1).T.tolist()
+
+
+def test_hd_build_schedule():
+    """The hd build (1280x720 at 30 fps, 200 MHz): its configuration is the stride-2
+    grid in the Gauss-first order, every stage's schedule within the budget, and its
+    memories (line windows, forest, buffers) within 80% of the XC7Z045's block RAM
+    before packing (``make stages``)."""
+    from tauflow.model.config import DEFAULT
+    from tauflow.rtl.pipeline import BUILDS
+    from tauflow.tools import stages
+    b = BUILDS["hd"]
+    cfg = b.config(DEFAULT)
+    assert cfg.stride == 2 and cfg.fx.gauss_first and DEFAULT.stride == 1
+    assert b.config(cfg) == cfg and BUILDS["fast"].config(DEFAULT) is DEFAULT
+    rows = stages.table(DEFAULT, 1280, 720, "hd")
+    assert max(r["cycles"] for r in rows) <= b.budget < 7.3
+    names = [r["stage"] for r in rows]
+    assert "Gauss of the DoG (both channels)" in names and "spatial energies" not in names
+    bits = sum(r["bits"] or 0 for r in rows)
+    assert bits < 0.8 * 545 * 36 * 1024

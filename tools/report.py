@@ -219,6 +219,7 @@ def build_entry(cfg, forest, build, *, out: Path, route: str = DEFAULT_ROUTE,
     from tauflow.rtl.ddr_history import DdrHistory
     from tauflow.rtl.pipeline import BUILDS
     b = BUILDS[build] if isinstance(build, str) else build
+    cfg = b.config(cfg)                  # the build's probe grid and order
     name = b.name
     w, h = b.target.width, b.target.height
     t0 = time.monotonic()
