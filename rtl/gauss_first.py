@@ -124,7 +124,8 @@ class _Order:
         nk = Signal.like(k, name=f"{k.name}_next")
         m.d.comb += nk.eq(k + 1)
         tail_next = Signal.like(k, name=f"{k.name}_tail")
-        # in the tail (k >= h) only grid rows' horizontal words: skip to the next one
+        # in the tail (k >= h) only grid rows' horizontal words: skip to the next one,
+        # one or two rows on at stride 2 (check_grid)
         m.d.comb += tail_next.eq(Mux(self._h_row(k + 1), k + 1, k + 2))
         with m.If(en):
             with m.If(part == V):
@@ -134,7 +135,7 @@ class _Order:
                         m.d.sync += part.eq(H)
                     with m.Elif(k + 1 < h):
                         m.d.sync += k.eq(nk)
-                    with m.Else():       # no tail after a row without H words: see _last
+                    with m.Else():       # the last row had no horizontal words: the tail
                         m.d.sync += k.eq(tail_next)
                         m.d.sync += part.eq(H)
                 with m.Else():
