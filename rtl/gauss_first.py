@@ -258,8 +258,8 @@ class GridGabor(wiring.Component):
     of :class:`GaussSplit`'s words (in :func:`combined_order`, framed as a ``width`` x
     ``height`` frame), bit for bit :func:`tauflow.model.fixed.gauss_first_energy`: the
     words split by the order (the vertical channel's to a ``width / 2`` x ``height``
-    frame, the horizontal channel's to a ``width`` x ``height / 2`` one; the vertical
-    words through a queue of one row, see :meth:`elaborate`), the horizontal channel's
+    frame, the horizontal channel's to a ``width`` x ``height / 2`` one; each through
+    a queue of one row, see :meth:`elaborate`), the horizontal channel's
     Gabor along ``x`` at the grid columns and the vertical channel's along ``y`` at the
     grid rows (:class:`~.folded.LanedFilter`, ``lanes`` each), joined.
 
@@ -312,14 +312,21 @@ class GridGabor(wiring.Component):
         # output of grid row t as soon as row t + r's element of its column is in, and
         # then holds (input too) until the join takes it, which needs the horizontal
         # channel's row t, the words after the vertical row t + r.
+        # The horizontal words wait in a queue of one row too, so that the two filters
+        # compute side by side: without it the horizontal filter takes its row only as
+        # fast as it computes it, the vertical words behind that row wait, and the two
+        # filters take turns (their cycles per pixel add up).
         m.submodules.vq = vq = streams.queue(elem.shape(), w // cfg.stride + 16)
-        m.d.comb += [hg.i.payload.eq(elem), vq.w_data.eq(elem.as_value()),
+        m.submodules.hq = hq = streams.queue(elem.shape(), w + 16)
+        m.d.comb += [vq.w_data.eq(elem.as_value()), hq.w_data.eq(elem.as_value()),
                      vg.i.payload.eq(vq.r_data), vg.i.valid.eq(vq.r_rdy),
-                     vq.r_en.eq(vg.i.ready)]
+                     vq.r_en.eq(vg.i.ready),
+                     hg.i.payload.eq(hq.r_data), hg.i.valid.eq(hq.r_rdy),
+                     hq.r_en.eq(hg.i.ready)]
         order = _Order(m, cfg, w, h, "io")
         is_h = order.part == H
-        m.d.comb += [hg.i.valid.eq(self.i.valid & is_h), vq.w_en.eq(self.i.valid & ~is_h),
-                     self.i.ready.eq(Mux(is_h, hg.i.ready, vq.w_rdy))]
+        m.d.comb += [hq.w_en.eq(self.i.valid & is_h), vq.w_en.eq(self.i.valid & ~is_h),
+                     self.i.ready.eq(Mux(is_h, hq.w_rdy, vq.w_rdy))]
         order.step(self.i.valid & self.i.ready)
         join_channels(m, hg.o, vg.o, self.o)
         return m

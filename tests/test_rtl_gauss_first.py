@@ -211,3 +211,43 @@ def test_hd_build_schedule():
     assert "Gauss of the DoG (both channels)" in names and "spatial energies" not in names
     bits = sum(r["bits"] or 0 for r in rows)
     assert bits < 0.8 * 545 * 36 * 1024
+
+
+def test_grid_gabor_filters_work_side_by_side():
+    """No output stalls, a temporal beat every 2 cycles (a pipeline's pace): the two
+    Gabor passes compute at the same time, so a frame takes one filter's cycles per
+    camera pixel (``period / 4`` with one lane), not more (without the horizontal
+    words' queue: 3.45 here against 2.75)."""
+    from amaranth.sim import Simulator
+    cfg = grid_config()
+    w, h, n = 48, 24, 3
+    chans, beats = _temporal_beats(cfg, n, h, w, seed=8)
+    dut = GridGabor(cfg=cfg, width=w, height=h, lanes=1)
+    outs = []
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+
+    async def bench(ctx):
+        ctx.set(dut.o.ready, 1)
+        k, last = 0, -10
+        for cycle in range(200_000):
+            feed = k < len(beats) and cycle - last >= 2
+            ctx.set(dut.i.valid, int(feed))
+            if feed:
+                ctx.set(dut.i.payload, beats[k])
+            _, _, ready, valid = await ctx.tick().sample(dut.i.ready, dut.o.valid)
+            if feed and ready:
+                k, last = k + 1, cycle
+            if valid:
+                outs.append(cycle)
+            if len(outs) == n * (w // 2) * (h // 2):
+                break
+
+    sim.add_testbench(bench)
+    sim.run()
+    ends = np.array(outs).reshape(n, -1)[:, -1]
+    per = np.diff(ends) / (w * h)
+    c = GridGabor.cycles_per_pixel(cfg=cfg, lanes=1)
+    print(f"GridGabor small {w}x{h}, a beat every 2 cycles: schedule {c:.2f}, measured "
+          f"{per.round(3).tolist()} cycles/pixel")
+    assert (per <= 1.1 * c).all()
