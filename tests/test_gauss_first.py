@@ -94,11 +94,14 @@ def test_gauss_first_follows_the_float_model(validation):
     assert short["mean_abs_diff"] > 1.1 * tf["mean_abs_diff"]
 
 
-def test_the_rtl_refuses_the_gauss_first_order():
+def test_the_rtl_gauss_first_order_needs_the_grid():
+    """The RTL's Gauss-first stage is the stride-2 grid's (rtl/gauss_first.py): at
+    stride 1 the pipeline refuses the order; the temporal-first stage function refuses
+    it too."""
     from tauflow.rtl.pipeline import Pipeline
     cfg = gauss_first(small_config())
     q = QuantForest.from_forest(random_forest(cfg), cfg)
-    with pytest.raises(ValueError, match="temporal-first order"):
+    with pytest.raises(ValueError, match="needs Formats.gauss_first and stride 2"):
         Pipeline(cfg=cfg, qforest=q, width=40, height=32)
     with pytest.raises(ValueError, match="gauss_first_energy"):
         fixed.spatial_energy(np.zeros((2, 9, 9)), np.zeros((2, 9, 9)), cfg)
