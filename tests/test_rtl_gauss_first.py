@@ -72,8 +72,19 @@ def _combined(cfg, gx, gy, w, h):
             for c, y, x in combined_order(cfg, w, h)]
 
 
-@pytest.mark.parametrize("stall", STALLS)
-@pytest.mark.parametrize("w,h,xl,yl", [(8, 6, 1, 1), (12, 10, 2, 3), (24, 12, 3, 2)])
+#: Every stall pattern on the smallest case, random stalls on the others (the rest in
+#: ``make regress``).
+def _cases(sizes):
+    out = []
+    for k, size in enumerate(sizes):
+        for stall in STALLS:
+            marks = () if k == 0 or stall == "random" else pytest.mark.slow
+            out.append(pytest.param(*size, stall, marks=marks))
+    return out
+
+
+@pytest.mark.parametrize("w,h,xl,yl,stall", _cases([(8, 6, 1, 1), (12, 10, 2, 3),
+                                                     (24, 12, 3, 2)]))
 def test_gauss_split(stall, w, h, xl, yl):
     cfg = grid_config()
     frames, beats = _dog_beats(cfg, 3, h, w, seed=w + h + xl)
@@ -128,8 +139,7 @@ def _temporal_beats(cfg, n, h, w, seed):
     return chans, beats
 
 
-@pytest.mark.parametrize("stall", STALLS)
-@pytest.mark.parametrize("w,h,lanes", [(8, 6, 1), (12, 10, 2), (24, 8, 3)])
+@pytest.mark.parametrize("w,h,lanes,stall", _cases([(8, 6, 1), (12, 10, 2), (24, 8, 3)]))
 def test_grid_gabor(stall, w, h, lanes):
     cfg = grid_config()
     chans, beats = _temporal_beats(cfg, 2, h, w, seed=w * h + lanes)

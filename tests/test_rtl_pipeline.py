@@ -135,12 +135,14 @@ def test_pipeline_probe_grid():
     assert valid.any() and (~valid[want["known"]]).any()
 
 
+@pytest.mark.slow
 def test_pipeline_gauss_first_grid():
     """The Gauss-first grid stage (``Build.gauss_first``, stride 2) in the pipeline on a
     56x44 frame: each channel's Gauss before the frame history, the Gabor passes at the
     grid points, the features and the forest on the 28x22 grid only; flow, smoothed
     divergence and TTC bit for bit the Gauss-first fixed-point model's, under random
-    stalls."""
+    stalls.  (``make regress``; in ``make test`` the core's
+    ``test_core_probe_grid_verilator_testbench[gauss-first]`` runs the same pipeline.)"""
     cfg, forest = small_forest()
     build = QUICK.replace(name="quick-gf", stride=2, gauss_first=True, debug=True)
     cfg = build.config(cfg)
