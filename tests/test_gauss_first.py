@@ -1,3 +1,5 @@
+# amaranth: UnusedElaboratable=no
+# (Amaranth reads that option on line 1 only: constructor-error tests leave components unelaborated.)
 """The Gauss-first order of the fixed-point model (``Formats.gauss_first``): each
 channel's spatial Gauss on the DoG frame, then that channel's temporal filter."""
 

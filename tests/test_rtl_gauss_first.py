@@ -1,3 +1,5 @@
+# amaranth: UnusedElaboratable=no
+# (Amaranth reads that option on line 1 only: constructor-error tests leave components unelaborated.)
 """The Gauss-first grid stage (rtl/gauss_first.py) against the fixed-point model, bit for
 bit: :class:`GaussSplit` against :func:`tauflow.model.fixed.gauss_dog` in
 :func:`combined_order`, :class:`GridGabor` against
