@@ -164,39 +164,48 @@ def test_grid_gabor(stall, w, h, lanes):
     assert bad == 0
 
 
-def test_grid_gabor_slow_input():
-    """One temporal beat every 5 cycles (the temporal filter's pace in a pipeline): the
-    vertical filter finishes an output before the vertical row that fed it has all
-    arrived and holds until the horizontal words after that row come; its queue lets
-    them come (without it this stops after the first rows)."""
+def _paced(dut, beats, pace: int, max_cycles: int):
+    """``beats`` into ``dut``, a new one at most every ``pace`` cycles, the output never
+    stalled: ``(cycle, ex)`` of every output beat, until the input is all taken and
+    2,000 cycles pass with no output."""
     from amaranth.sim import Simulator
-    cfg = grid_config()
-    w, h = 24, 20
-    chans, beats = _temporal_beats(cfg, 1, h, w, seed=4)
-    dut = GridGabor(cfg=cfg, width=w, height=h, lanes=1)
-    got = []
+    outs = []
     sim = Simulator(dut)
     sim.add_clock(1e-8)
 
     async def bench(ctx):
         ctx.set(dut.o.ready, 1)
-        k, idle = 0, 0
-        for cycle in range(40_000):
-            feed = k < len(beats) and cycle % 5 == 0
+        k, last, idle = 0, -pace, 0
+        for cycle in range(max_cycles):
+            feed = k < len(beats) and cycle - last >= pace
             ctx.set(dut.i.valid, int(feed))
             if feed:
                 ctx.set(dut.i.payload, beats[k])
             _, _, ready, valid, ex = await ctx.tick().sample(dut.i.ready, dut.o.valid,
                                                              dut.o.payload.ex)
-            k += int(feed and ready)
+            if feed and ready:
+                k, last = k + 1, cycle
             if valid:
-                got.append([int(v) for v in ex])
+                outs.append((cycle, [int(v) for v in ex]))
             idle = 0 if (feed and ready) or valid else idle + 1
             if k == len(beats) and idle > 2000:
                 break
 
     sim.add_testbench(bench)
     sim.run()
+    return outs
+
+
+def test_grid_gabor_slow_input():
+    """One temporal beat every 5 cycles (the temporal filter's pace in a pipeline): the
+    vertical filter finishes an output before the vertical row that fed it has all
+    arrived and holds until the horizontal words after that row come; its queue lets
+    them come (without it this stops after the first rows)."""
+    cfg = grid_config()
+    w, h = 24, 20
+    chans, beats = _temporal_beats(cfg, 1, h, w, seed=4)
+    got = [ex for _, ex in _paced(GridGabor(cfg=cfg, width=w, height=h, lanes=1), beats,
+                                  5, 40_000)]
     rows, cols = np.arange(0, h, 2), np.arange(0, w, 2)
     a = chans[0]
     ex, _ = fixed.gabor_energy(a["h"][0], a["h"][1][1:], a["v"][0], a["v"][1][1:], cfg,
@@ -230,33 +239,12 @@ def test_grid_gabor_filters_work_side_by_side():
     Gabor passes compute at the same time, so a frame takes one filter's cycles per
     camera pixel (``period / 4`` with one lane), not more (without the horizontal
     words' queue: 3.45 here against 2.75)."""
-    from amaranth.sim import Simulator
     cfg = grid_config()
     w, h, n = 48, 24, 3
     chans, beats = _temporal_beats(cfg, n, h, w, seed=8)
-    dut = GridGabor(cfg=cfg, width=w, height=h, lanes=1)
-    outs = []
-    sim = Simulator(dut)
-    sim.add_clock(1e-8)
-
-    async def bench(ctx):
-        ctx.set(dut.o.ready, 1)
-        k, last = 0, -10
-        for cycle in range(200_000):
-            feed = k < len(beats) and cycle - last >= 2
-            ctx.set(dut.i.valid, int(feed))
-            if feed:
-                ctx.set(dut.i.payload, beats[k])
-            _, _, ready, valid = await ctx.tick().sample(dut.i.ready, dut.o.valid)
-            if feed and ready:
-                k, last = k + 1, cycle
-            if valid:
-                outs.append(cycle)
-            if len(outs) == n * (w // 2) * (h // 2):
-                break
-
-    sim.add_testbench(bench)
-    sim.run()
+    outs = [c for c, _ in _paced(GridGabor(cfg=cfg, width=w, height=h, lanes=1), beats,
+                                 2, 200_000)]
+    assert len(outs) == n * (w // 2) * (h // 2)
     ends = np.array(outs).reshape(n, -1)[:, -1]
     per = np.diff(ends) / (w * h)
     c = GridGabor.cycles_per_pixel(cfg=cfg, lanes=1)
