@@ -24,6 +24,8 @@ grid columns only: the memory a wide frame needs (README, "Gauss first").
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from amaranth.hdl import Module, Mux, Signal
 from amaranth.lib import data, stream, wiring
@@ -36,7 +38,7 @@ from .folded import LanedFilter, combine_period
 from .layouts import dog_layout, element_layout, energy_layout, shape_of, temporal_layout
 from .spatial_energy import _signals, join_channels
 
-__all__ = ["combined_order", "check_grid", "grid_lanes", "GaussSplit", "GridGabor"]
+__all__ = ["combined_order", "check_grid", "grid_lanes", "stage_lanes", "GaussSplit", "GridGabor"]
 
 #: Words of the combined order: a vertical channel word (Gauss along x), a horizontal one.
 V, H = 0, 1
@@ -64,6 +66,16 @@ def grid_lanes(cfg: Config, width: int, need: int) -> int:
             return n
     raise ValueError(f"no lane count from {need} fits a {width}-wide grid filter "
                      f"(stride {s}, ns {cfg.ns})")
+
+
+def stage_lanes(cfg: Config, width: int, cycles: float) -> tuple[int, int]:
+    """``(Gauss lanes, Gabor lanes)`` of the grid stage for ``cycles`` per camera pixel
+    (``Build.spatial_cycles``): :class:`GaussSplit`'s ``ns / (s lanes)`` and
+    :class:`GridGabor`'s ``period / (s^2 lanes)`` within it, by :func:`grid_lanes`."""
+    s = cfg.stride
+    gauss = grid_lanes(cfg, width, math.ceil(cfg.ns / (s * cycles)))
+    gabor = grid_lanes(cfg, width, math.ceil(GridGabor.period_of(cfg=cfg) / (s * s * cycles)))
+    return gauss, gabor
 
 
 def combined_order(cfg: Config, width: int, height: int) -> np.ndarray:

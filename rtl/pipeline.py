@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from amaranth.hdl import Cat, Module, Mux, unsigned
@@ -22,7 +21,7 @@ from .features import Features
 from .forest import Forest
 from .frame_sync import BankSwitch, FrameLatch, FrameValidity
 from .framer import FrameError, Framer
-from .gauss_first import GaussSplit, GridGabor, check_grid, grid_lanes
+from .gauss_first import GaussSplit, GridGabor, check_grid, stage_lanes
 from .layouts import pixel_layout, result_layout
 from .smooth import Smooth
 from .streams import StreamRegister, queue
@@ -289,7 +288,7 @@ class Pipeline(wiring.Component):
         gauss_first = cfg.fx.gauss_first
         front = dog.o
         if gauss_first:     # each channel's Gauss before the history (rtl/gauss_first.py)
-            gl = grid_lanes(cfg, w, math.ceil(cfg.ns / (cfg.stride * b.spatial_cycles)))
+            gl, sl = stage_lanes(cfg, w, b.spatial_cycles)
             m.submodules.gauss = gs = GaussSplit(cfg=cfg, width=w, height=h, x_lanes=gl,
                                                  y_lanes=gl)
             wiring.connect(m, dog.o, gs.i)
@@ -299,8 +298,6 @@ class Pipeline(wiring.Component):
                                                    mults=b.temporal_mults,
                                                    history="external" if ext else "onchip")
         if gauss_first:
-            period = GridGabor.period_of(cfg=cfg)
-            sl = grid_lanes(cfg, w, math.ceil(period / (cfg.stride**2 * b.spatial_cycles)))
             m.submodules.spatial = sp = GridGabor(cfg=cfg, width=w, height=h, lanes=sl)
         else:
             m.submodules.spatial = sp = spatial_stage(cfg, b.spatial_cycles, b.spatial_form)(

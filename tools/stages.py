@@ -92,16 +92,13 @@ def table(cfg: Config, width: int, height: int, build) -> list[dict]:
 def _gauss_first_rows(cfg: Config, width: int, b) -> list[dict]:
     """The Gauss-first grid stage's two parts (:mod:`tauflow.rtl.gauss_first`), with the
     lanes the pipeline gives them."""
-    import math
-
     from tauflow.rtl.folded import LanedFilter, combine_plan
-    from tauflow.rtl.gauss_first import GaussSplit, GridGabor, grid_lanes
+    from tauflow.rtl.gauss_first import GaussSplit, GridGabor, stage_lanes
     from tauflow.rtl.spatial_energy import _signals
 
     s, nsig = cfg.stride, _signals(cfg)[1]
-    gl = grid_lanes(cfg, width, math.ceil(cfg.ns / (s * b.spatial_cycles)))
+    gl, sl = stage_lanes(cfg, width, b.spatial_cycles)
     period = GridGabor.period_of(cfg=cfg)
-    sl = grid_lanes(cfg, width, math.ceil(period / (s * s * b.spatial_cycles)))
     word = cfg.fx.spatial_mid.width * nsig
     # the vertical channel's line memory (ns + s lines of the grid columns), its input
     # queue (a row), the horizontal channel's row windows
