@@ -579,16 +579,8 @@ class LanedFilter(wiring.Component):
     def __init__(self, *, cfg: Config, axis: str, kind: str, code, width: int, height: int,
                  period: int, lanes: int, share: bool = False, grid: int = 1, nsig: int = 0,
                  word: str = "spatial_mid"):
+        self.check(cfg, axis=axis, width=width, height=height, lanes=lanes, grid=grid)
         along_x = axis == "x"
-        if lanes < 1 or grid < 1 or width % (lanes * grid if along_x else lanes):
-            raise ValueError(f"lanes (times the grid step along x) must divide the width: "
-                             f"{width} x {height}, {lanes} lanes, grid {grid}")
-        if along_x and grid > 1 and width < 2 * lanes * grid:
-            raise ValueError(f"along x on a grid, at least two outputs a lane a line: width "
-                             f"{width} < 2 x {lanes} lanes x grid {grid}")
-        if along_x and lanes * grid > 1 and lanes * grid >= cfg.ns - 1:
-            raise ValueError(f"along x a lane's outputs must be closer than ns - 1 = "
-                             f"{cfg.ns - 1}: {lanes} lanes x grid {grid}")
         self._axis, self._width, self._height = axis, width, height
         #: output frame: every ``grid``-th position along the axis
         self._ow, self._oh = (width // grid, height) if along_x else (width, -(-height // grid))
@@ -603,6 +595,23 @@ class LanedFilter(wiring.Component):
             for j in range(lanes)]
         sig = self._lanes[0].signature
         super().__init__({"i": sig.members["i"], "o": sig.members["o"]})
+
+    @staticmethod
+    def check(cfg: Config, *, axis: str, width: int, height: int, lanes: int,
+              grid: int = 1) -> None:
+        """Raise ``ValueError`` unless the lanes fit (the rules of the constructor).  A
+        stage that builds lanes in its constructor calls this first, so that no lane is
+        left half-built (and unelaborated) by a rule failing."""
+        along_x = axis == "x"
+        if lanes < 1 or grid < 1 or width % (lanes * grid if along_x else lanes):
+            raise ValueError(f"lanes (times the grid step along x) must divide the width: "
+                             f"{width} x {height}, {lanes} lanes, grid {grid}")
+        if along_x and grid > 1 and width < 2 * lanes * grid:
+            raise ValueError(f"along x on a grid, at least two outputs a lane a line: width "
+                             f"{width} < 2 x {lanes} lanes x grid {grid}")
+        if along_x and lanes * grid > 1 and lanes * grid >= cfg.ns - 1:
+            raise ValueError(f"along x a lane's outputs must be closer than ns - 1 = "
+                             f"{cfg.ns - 1}: {lanes} lanes x grid {grid}")
 
     @property
     def period(self) -> int:

@@ -196,6 +196,11 @@ class GaussSplit(wiring.Component):
     def __init__(self, *, cfg: Config, width: int, height: int, x_lanes: int = 1,
                  y_lanes: int = 1):
         check_grid(cfg, width, height)
+        # every rule before any lane is built (a half-built stage leaves lanes unused)
+        LanedFilter.check(cfg, axis="x", width=width, height=height, lanes=x_lanes,
+                          grid=cfg.stride)
+        LanedFilter.check(cfg, axis="y", width=width, height=height, lanes=y_lanes,
+                          grid=cfg.stride)
         self._cfg, self._w, self._h = cfg, width, height
         self._xl, self._yl = x_lanes, y_lanes
         code = shape_of(cfg.fx.dog)
@@ -292,6 +297,8 @@ class GridGabor(wiring.Component):
         self._cfg, self._w, self._h, self._lanes = cfg, width, height, lanes
         s = cfg.stride
         self._period = self.period_of(cfg=cfg, period=period)
+        LanedFilter.check(cfg, axis="x", width=width, height=height // s, lanes=lanes, grid=s)
+        LanedFilter.check(cfg, axis="y", width=width // s, height=height, lanes=lanes, grid=s)
         code = shape_of(cfg.fx.spatial_mid)
         self._hg = LanedFilter(cfg=cfg, axis="x", kind="gabor", code=code, width=width,
                                height=height // s, period=self._period, lanes=lanes, grid=s)

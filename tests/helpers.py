@@ -21,6 +21,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+import pytest
 
 from tauflow.model import data, fixed, sequences, train
 from tauflow.model.config import DEFAULT, Fmt, small_config
@@ -31,6 +32,8 @@ from tauflow.rtl.core import out_layout
 from tauflow.rtl.framer import FrameError
 from tauflow.rtl.pipeline import Build
 from tauflow.sim.stalls import STALLS
+
+from rtl_bench import REGRESS_ONLY
 
 __all__ = ["QUICK", "small_forest", "image", "frames_of", "pixel_columns",
            "expected_results", "SETTINGS", "SETTING_IDS", "STALL_CASES", "random_qforest",
@@ -114,7 +117,8 @@ SETTINGS = [(1, 1), (2, 1), (1, 3), (2, 3)]
 SETTING_IDS = [f"w{w}-l{n}" for w, n in SETTINGS]
 
 #: ``(stall_in, stall_out)`` of the forest benches: each pattern on both sides.
-STALL_CASES = [(s, s) for s in STALLS]
+STALL_CASES = [pytest.param(s, s, marks=pytest.mark.slow) if s in REGRESS_ONLY else (s, s)
+               for s in STALLS]
 
 
 def random_qforest(cfg, rng, *, leaf_range=None) -> QuantForest:

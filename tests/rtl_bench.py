@@ -6,13 +6,22 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from amaranth.sim import Simulator
 
 from conftest import record_beats
 
-__all__ = ["STALLS", "stall_fn", "frame_beats", "plain", "as_columns", "run_stream"]
+__all__ = ["STALLS", "REGRESS_ONLY", "STALL_PARAMS", "stall_fn", "frame_beats", "plain",
+           "as_columns", "run_stream"]
 
 from tauflow.sim.stalls import STALLS, pattern  # the three handshake patterns of every data test
+
+#: Patterns whose cases run in ``make regress`` only (``slow``): the periodic pattern is
+#: the random one's handshakes at a fixed phase, so ``make test`` keeps none and random.
+REGRESS_ONLY = ("periodic",)
+#: :data:`STALLS` as ``parametrize`` values, :data:`REGRESS_ONLY` marked ``slow``.
+STALL_PARAMS = [pytest.param(s, marks=pytest.mark.slow) if s in REGRESS_ONLY else s
+                for s in STALLS]
 
 
 def stall_fn(kind: str, seed: int, period: int = 3):

@@ -86,7 +86,12 @@ def check(cfg, build, res, want, shape, n):
     record_beats(got.size)
 
 
-@pytest.mark.parametrize("pause", STALLS)
+#: The whole-core cocotb tests' pause patterns: random in ``make test``; none and periodic
+#: (about 45 s of simulation each) in ``make regress``.
+CORE_PAUSES = [s if s == "random" else pytest.param(s, marks=pytest.mark.slow) for s in STALLS]
+
+
+@pytest.mark.parametrize("pause", CORE_PAUSES)
 def test_core_looming(pause):
     cfg, forest = small_forest()
     frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
@@ -114,7 +119,7 @@ def test_core_looming(pause):
     assert want["valid"].any()
 
 
-@pytest.mark.parametrize("pause", STALLS)
+@pytest.mark.parametrize("pause", CORE_PAUSES)
 def test_core_ddr_frame_store(pause):
     """The external frame store: the history in cocotbext-axi's AxiRam (its channels
     paused too), the same results."""
@@ -258,7 +263,9 @@ def core_exe(cfg, forest, build, w, h, name):
     return runner.build_core_exe(dut, name=name)
 
 
-@pytest.mark.parametrize("seed,stall", [(None, None), (7, None), (7, pattern("periodic"))],
+@pytest.mark.parametrize("seed,stall", [(None, None), (7, None),
+                                        pytest.param(7, pattern("periodic"),
+                                                     marks=pytest.mark.slow)],
                          ids=["no-stall", "random-stall", "periodic-stall"])
 def test_core_verilator_testbench(seed, stall):
     """The Verilator-only testbench (``sim/tb_core.cpp``, behind the long regression and

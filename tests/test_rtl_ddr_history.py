@@ -38,9 +38,9 @@ from tauflow.model.config import DEFAULT, small_config
 from tauflow.rtl.axi4 import Axi4Signature
 from tauflow.rtl.ddr_history import DdrHistory
 from tauflow.sim import runner
-from tauflow.sim.streams import STALLS
 
 from conftest import record_beats, record_count
+from rtl_bench import STALL_PARAMS
 
 CONFIGS = {"small": small_config(), "default": DEFAULT}
 
@@ -265,7 +265,7 @@ STEADY_MAX = {
 }
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("key", ["small-16x8-d64", "default-16x4-d64"])
 def test_ddr_history(key, stall):
     res = run(key, stall)

@@ -26,7 +26,7 @@ from tauflow.sim.payload import Codec
 
 from conftest import record_beats
 from helpers import div_set, flow_config, flow_set, random_flow
-from rtl_bench import STALLS, cycles_per_pixel, frame_beats, run_cocotb, run_stream
+from rtl_bench import STALL_PARAMS, cycles_per_pixel, frame_beats, run_cocotb, run_stream
 
 #: Flow (and leaf) widths the data tests run at: the configured one and a narrower one.
 FLOW_BITS = [12, 10]
@@ -45,7 +45,7 @@ def assert_fits(layout, beats):
         codec.pack(b)
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("flow_bits", FLOW_BITS, ids=[f"flow{b}" for b in FLOW_BITS])
 def test_divergence_random(flow_bits, stall):
     cfg = flow_config(small_config(), flow_bits)
@@ -73,7 +73,7 @@ def smooth_inputs(cfg, shape, seed: int):
     return div2, ok
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("flow_bits", FLOW_BITS, ids=[f"flow{b}" for b in FLOW_BITS])
 def test_smooth_random(flow_bits, stall):
     cfg = flow_config(small_config(), flow_bits)
@@ -158,7 +158,7 @@ def test_smooth_amaranth_default_window_on_small_frame():
 CONFIGS = {"small": small_config(), "default": DEFAULT}
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("flow_bits", FLOW_BITS, ids=[f"flow{b}" for b in FLOW_BITS])
 def test_divergence_cocotb(flow_bits, stall):
     h, w = 32, 48
@@ -180,7 +180,7 @@ def test_divergence_cocotb(flow_bits, stall):
 SMOOTH_SETS = [("small", 40, 30), ("default", 96, 64)]
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("config,width,height", SMOOTH_SETS,
                          ids=[f"{c}-{w}x{h}" for c, w, h in SMOOTH_SETS])
 @pytest.mark.parametrize("flow_bits", FLOW_BITS, ids=[f"flow{b}" for b in FLOW_BITS])

@@ -19,7 +19,7 @@ from tauflow.rtl.layouts import dog_layout, pixel_layout
 from tauflow.sim import runner
 
 from conftest import record_beats
-from rtl_bench import STALLS, cycles_per_pixel, frame_beats, run_cocotb, run_stream
+from rtl_bench import STALL_PARAMS, STALLS, cycles_per_pixel, frame_beats, run_cocotb, run_stream
 
 CONFIGS = {"small": small_config(), "default": DEFAULT}
 
@@ -39,7 +39,7 @@ def test_dog_cycles_per_pixel():
 
 # --- amaranth.sim ----------------------------------------------------------------------
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("mults", [1, 3, 8])
 def test_dog_amaranth_small(stall, mults):
     cfg = small_config()

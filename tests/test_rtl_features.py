@@ -28,7 +28,7 @@ from tauflow.sim import runner
 import rtl_bench
 from conftest import record_beats, record_count
 from helpers import random_temporal, real_temporal
-from rtl_bench import STALLS
+from rtl_bench import STALL_PARAMS
 
 CONFIGS = {"small": small_config(), "default": DEFAULT,
            "small-raw": small_config(feature="raw"),
@@ -141,7 +141,7 @@ def run_amaranth(dut, e, *, stall="none", seed=0, drain=100):
     return rtl_bench.as_columns(got)
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("config", ["small", "small-raw", "small-paper", "small-cross"])
 @pytest.mark.parametrize("cycles", [1, 3, 60])
 def test_features_amaranth(config, cycles, stall):
@@ -190,7 +190,7 @@ SETS = [pytest.param("small", 60, id="small-c60"),
         pytest.param("default", 60, id="default-c60")]
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("config,cycles", SETS)
 def test_features_cocotb_random(config, cycles, stall):
     cfg = CONFIGS[config]

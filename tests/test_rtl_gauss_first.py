@@ -5,8 +5,11 @@ bit: :class:`GaussSplit` against :func:`tauflow.model.fixed.gauss_dog` in
 :func:`combined_order`, :class:`GridGabor` against
 :func:`tauflow.model.fixed.gabor_energy`, under the three stall patterns."""
 
+import gc
+
 import numpy as np
 import pytest
+from amaranth.hdl import Fragment
 
 from tauflow.model import fixed
 from tauflow.model.config import Fmt, small_config
@@ -14,7 +17,7 @@ from tauflow.rtl.gauss_first import H, V, GaussSplit, GridGabor, check_grid, com
 
 import rtl_bench
 from conftest import record_beats
-from rtl_bench import STALLS
+from rtl_bench import REGRESS_ONLY, STALLS
 
 
 def grid_config(**changes):
@@ -52,10 +55,18 @@ def test_rules():
     cfg = grid_config()
     with pytest.raises(ValueError, match="gauss_dog must be the DoG format"):
         check_grid(cfg.replace(fx=cfg.fx.replace(gauss_dog=Fmt(14, 6))), 8, 6)
+    # Amaranth reports unused components only once something has been elaborated.
+    Fragment.get(GaussSplit(cfg=cfg, width=8, height=6), None)
     with pytest.raises(ValueError, match="two outputs a lane a line"):
         GaussSplit(cfg=cfg, width=6, height=6, x_lanes=3)
     with pytest.raises(ValueError, match="closer than ns - 1"):
         GaussSplit(cfg=cfg, width=32, height=6, x_lanes=4)
+    with pytest.raises(ValueError, match="closer than ns - 1"):
+        GridGabor(cfg=cfg, width=32, height=6, lanes=4)
+    # A lane built before a rule failed would warn that it was never used, here (the
+    # collection runs inside this test, and its warnings are errors) rather than in
+    # whichever test the collector happens to run in.
+    gc.collect()
 
 
 def _dog_beats(cfg, n, h, w, seed):
@@ -80,7 +91,8 @@ def _cases(sizes):
     out = []
     for k, size in enumerate(sizes):
         for stall in STALLS:
-            marks = () if k == 0 or stall == "random" else pytest.mark.slow
+            quick = stall == "random" or (k == 0 and stall not in REGRESS_ONLY)
+            marks = () if quick else pytest.mark.slow
             out.append(pytest.param(*size, stall, marks=marks))
     return out
 

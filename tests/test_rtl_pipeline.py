@@ -23,9 +23,9 @@ from tauflow.model.nodemem import QuantForest
 from tauflow.rtl.layouts import pixel_layout, result_layout
 from tauflow.rtl.pipeline import BUILDS, Pipeline
 from tauflow.sim import runner
-from tauflow.sim.stalls import STALLS
 
 from conftest import record_beats
+from rtl_bench import STALL_PARAMS
 from helpers import QUICK, expected_results, frames_of, pixel_columns, small_forest
 
 
@@ -69,7 +69,7 @@ def check(res, want, shape):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 def test_pipeline_looming_debug(stall):
     cfg, forest = small_forest()
     frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
@@ -120,6 +120,7 @@ def test_pipeline_downsample():
     check(res, want, shape)
 
 
+@pytest.mark.slow    # the core's probe-grid tests run in make test (on an even frame)
 def test_pipeline_probe_grid():
     """Stride 2 (``Config.stride``) on a 57x45 frame: the results are the probe grid's,
     29x23 a frame (the last grid column is 56), divergence, smoothing and table on the

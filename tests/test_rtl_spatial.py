@@ -34,7 +34,7 @@ from tauflow.sim import runner
 import rtl_bench
 from conftest import record_beats, record_count
 from helpers import random_temporal, real_temporal, temporal_columns
-from rtl_bench import STALLS
+from rtl_bench import STALL_PARAMS
 
 CONFIGS = {"small": small_config(), "default": DEFAULT}
 
@@ -99,7 +99,7 @@ def run_amaranth(dut, re, im, *, stall="none", seed=0, drain=200):
     return rtl_bench.as_columns(got), cycles
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("cycles", [1, 2, 5, 60])
 def test_spatial_amaranth_small(stall, cycles):
     cfg = small_config()
@@ -144,7 +144,7 @@ SETS = [  # (config, width, height, cycles)
 ]
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("config,width,height,cycles", SETS)
 def test_spatial_cocotb_random(config, width, height, cycles, stall):
     cfg = CONFIGS[config]
@@ -205,7 +205,7 @@ def test_folded_schedule():
         FoldedFilter(cfg=small, axis="z", kind="gauss", code=16, width=4, height=4)
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("cycles", [0, 14])
 def test_folded_amaranth_small(stall, cycles):
     cfg = small_config()
@@ -293,7 +293,7 @@ LANED = [  # small configuration: period 11; cycles -> lanes
 ]
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("cycles,w,h", LANED)
 def test_laned_amaranth_small(stall, cycles, w, h):
     cfg = small_config()
@@ -326,7 +326,7 @@ FOLDED_SETS = [  # (config, width, height, cycles): the full configuration build
 ]
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("config,width,height,cycles", FOLDED_SETS)
 def test_folded_cocotb_random(config, width, height, cycles, stall):
     cfg = CONFIGS[config]

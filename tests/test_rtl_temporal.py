@@ -33,10 +33,10 @@ from tauflow.rtl.temporal_gabor import TemporalGabor, temporal_schedule, tempora
 from tauflow.sim import runner
 
 import rtl_bench
+from rtl_bench import STALL_PARAMS
 from conftest import record_beats, record_count
 
 CONFIGS = {"small": small_config(), "default": DEFAULT}
-STALLS = ("none", "periodic", "random")
 
 
 def expected(dogs: np.ndarray, cfg):
@@ -145,7 +145,7 @@ def check(got, dogs, cfg):
     assert not bad, f"{len(bad)} of {len(got)} beats differ; first {bad[0]}"
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("config", ["small", "default"])
 def test_external_history_amaranth(config, stall):
     """``history="external"``: the same codes from windows given on the input (the
@@ -206,7 +206,7 @@ def test_frame_history(config):
             assert window[-1] == words[f, px]
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("mults", [1, 2, 3, 8])
 def test_temporal_amaranth_small(stall, mults):
     cfg = small_config()
@@ -217,7 +217,7 @@ def test_temporal_amaranth_small(stall, mults):
     check(got, dogs, cfg)
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("mults", [2, 5, 128])
 def test_temporal_amaranth_default(stall, mults):
     cfg = DEFAULT
@@ -258,7 +258,7 @@ SETS = [  # (config, width, height, mults)
 ]
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("config,width,height,mults", SETS)
 def test_temporal_cocotb_random(config, width, height, mults, stall):
     cfg = CONFIGS[config]

@@ -13,7 +13,7 @@ from tauflow.rtl.ttc_lut import TtcLut
 from tauflow.sim import runner
 
 from conftest import record_beats
-from rtl_bench import STALLS, frame_beats, run_cocotb, run_stream
+from rtl_bench import STALL_PARAMS, frame_beats, run_cocotb, run_stream
 
 
 def ttc_inputs(cfg, n: int, seed: int, cal=None):
@@ -35,7 +35,7 @@ def ttc_inputs(cfg, n: int, seed: int, cal=None):
 CAL = Calibration(a=1.4, c=0.8)
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 @pytest.mark.parametrize("cfg,cal", [(DEFAULT, None), (small_config(), None), (DEFAULT, CAL)],
                          ids=["default", "small", "calibrated"])
 def test_ttc_lut(cfg, cal, stall):
@@ -61,7 +61,7 @@ def real_div_s(h: int, w: int):
     return np.stack([r[0] for r in res]), np.stack([r[1] for r in res])
 
 
-@pytest.mark.parametrize("stall", STALLS)
+@pytest.mark.parametrize("stall", STALL_PARAMS)
 def test_ttc_cocotb(stall):
     h, w = 64, 96
     d, valid = real_div_s(h, w)
