@@ -119,7 +119,8 @@ def test_core_looming(pause):
     assert want["valid"].any()
 
 
-@pytest.mark.parametrize("pause", CORE_PAUSES)
+@pytest.mark.slow    # make test: the DDR store in the Verilator testbench and under bus errors
+@pytest.mark.parametrize("pause", STALLS)
 def test_core_ddr_frame_store(pause):
     """The external frame store: the history in cocotbext-axi's AxiRam (its channels
     paused too), the same results."""
@@ -320,7 +321,8 @@ QUICK_FAST = QUICK.replace(name="quick-fast", spatial_cycles=3, walkers=2, lanes
                            forest_banks=1, frame_store="ddr", debug=True)
 
 
-@pytest.mark.parametrize("seed", [None, 7], ids=["no-stall", "random-stall"])
+@pytest.mark.parametrize("seed", [pytest.param(None, marks=pytest.mark.slow), 7],
+                         ids=["no-stall", "random-stall"])
 def test_core_verilator_testbench_fast_form(seed):
     """The core with the fast build's spatial lanes and forest lanes, in the
     Verilator-only testbench: the same beats the model gives."""

@@ -333,8 +333,18 @@ def test_forest_rewrite(walkers, lanes):
                       testcase="forest_rewrite", data=data)
 
 
-@pytest.mark.parametrize("which", ["small", "default"])
-@pytest.mark.parametrize("walkers,lanes", SETTINGS, ids=SETTING_IDS)
+def _lint_cases():
+    """Every setting on the small forest; on the full one the two extremes (one walker in
+    one lane, the fast build's two walkers in three lanes) in ``make test``, the rest
+    in ``make regress``."""
+    for which in ("small", "default"):
+        for (w, n), i in zip(SETTINGS, SETTING_IDS):
+            quick = which == "small" or (w, n) in (SETTINGS[0], SETTINGS[-1])
+            yield pytest.param(which, w, n, id=f"{i}-{which}",
+                               marks=() if quick else pytest.mark.slow)
+
+
+@pytest.mark.parametrize("which,walkers,lanes", list(_lint_cases()))
 def test_forest_lint(which, walkers, lanes):
     cfg, qf, *_ = default_set() if which == "default" else small_set()
     runner.lint(Forest(cfg, qf, walkers=walkers, lanes=lanes),

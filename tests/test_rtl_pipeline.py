@@ -155,6 +155,7 @@ def test_pipeline_gauss_first_grid():
     assert (want["vx"][known] != 0).mean() > 0.3 and want["valid"].any()
 
 
+@pytest.mark.slow    # (make report and make bench measure the cores' throughput)
 def test_pipeline_throughput():
     """Steady-state cycles per pixel equal the slowest stage's, and the first result's
     latency, measured without stalls (printed for the record)."""

@@ -139,7 +139,8 @@ def run_cocotb(config, width, height, cycles, stall, re, im, *, seed=1, cls=Spat
 _SLOW = pytest.mark.slow
 SETS = [  # (config, width, height, cycles)
     pytest.param("small", 12, 8, 60, id="small-12x8-c60"),
-    pytest.param("small", 16, 10, 4, id="small-16x10-c4"),
+    # (the amaranth tier runs this form at 1, 2 and 5 cycles in make test)
+    pytest.param("small", 16, 10, 4, id="small-16x10-c4", marks=_SLOW),
     pytest.param("default", 6, 4, 58, id="default-6x4-c58", marks=_SLOW),
 ]
 
