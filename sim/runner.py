@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .faults import Fault
+
 __all__ = ["ROOT", "BUILD", "TOP", "WAIVERS", "verilog", "toolchain_env", "build", "run",
            "run_stream", "StreamResult", "lint", "load_data", "save_data", "save_result",
            "fst_available", "SimulationFailed", "CoreRun", "build_core_exe", "run_core_exe"]
@@ -457,9 +459,10 @@ def build_core_exe(component, *, name: str, params: dict | None = None,
     return exe
 
 
-def run_core_exe(exe: Path, frames: np.ndarray, n_out: int, *, seed: int | None = None,
+def run_core_exe(exe: Path, frames: np.ndarray | None, n_out: int, *, seed: int | None = None,
                  stall=None, run_name: str = "run", forest=None,
-                 threshold: int | None = None, mem_latency: int = 0) -> CoreRun:
+                 threshold: int | None = None, mem_latency: int = 0, packets=None,
+                 size: tuple[int, int] | None = None, faults=()) -> CoreRun:
     """Stream uint8 ``frames`` ``(n, H, W)`` through the testbench ``exe``; fails unless
     exactly ``n_out`` result beats come out.  With a ``seed``, ``s_axis``, ``m_axis``
     and the memory model's channels stall by ``stall`` (a
@@ -468,13 +471,37 @@ def run_core_exe(exe: Path, frames: np.ndarray, n_out: int, *, seed: int | None 
     driver (``build_core_exe(driver=...)``) first has the driver set ``threshold`` (an
     energy threshold code) and load ``forest`` (node words per tree) and commit it.
     ``mem_latency``: cycles the memory model adds to every read burst and write response
-    (DDR builds; ``tb_core --mem-latency``)."""
-    frames = np.ascontiguousarray(frames, dtype=np.uint8)
-    n, h, w = frames.shape
+    (DDR builds; ``tb_core --mem-latency``).  ``packets`` (with ``frames`` None) is the
+    input beat by beat, malformed frames included: ``(pixels, sof)`` pairs, each one
+    ``tlast``-terminated line, ``tuser`` on its first pixel when ``sof`` (``tb_core
+    --flags``); ``size`` is then the core's ``(width, height)``.  ``faults``
+    (:class:`~tauflow.sim.faults.Fault` or spec strings; DDR builds) answer chosen memory
+    beats with an error (``tb_core --fault``); the beats hit are the figure
+    ``fault_hits``: dicts of ``op``, ``beat``, ``resp`` and ``cycle``."""
     rdir = exe.parent.parent / f"run-{_slug(run_name)}"
     rdir.mkdir(parents=True, exist_ok=True)
-    (rdir / "pixels.u8").write_bytes(frames.tobytes())
-    cmd = [str(exe), "pixels.u8", str(w), str(h), str(n), "results.bin", str(n_out)]
+    if packets is None:
+        frames = np.ascontiguousarray(frames, dtype=np.uint8)
+        n, h, w = frames.shape
+        (rdir / "pixels.u8").write_bytes(frames.tobytes())
+        extra = []
+    else:
+        if frames is not None or size is None:
+            raise ValueError("packets need frames None and the core's size (width, height)")
+        (w, h), n = size, 0
+        lens = np.array([len(p) for p, _ in packets])
+        if not lens.size or (lens == 0).any():
+            raise ValueError("every packet (a tlast-terminated line) needs a pixel")
+        px = np.concatenate([np.asarray(p, np.uint8) for p, _ in packets])
+        ends = np.cumsum(lens)
+        fl = np.zeros(px.size, np.uint8)
+        fl[ends - 1] |= 2                                                   # tlast
+        fl[(ends - lens)[np.array([bool(sof) for _, sof in packets])]] |= 1  # tuser
+        (rdir / "pixels.u8").write_bytes(px.tobytes())
+        (rdir / "flags.u8").write_bytes(fl.tobytes())
+        extra = ["--flags=flags.u8"]
+    extra += [f"--fault={f if isinstance(f, Fault) else Fault.parse(f)}" for f in faults]
+    cmd = [str(exe), "pixels.u8", str(w), str(h), str(n), "results.bin", str(n_out), *extra]
     if forest is not None:
         (rdir / "forest.txt").write_text("".join(
             f"{len(t)} " + " ".join(f"{int(v):x}" for v in t) + "\n" for t in forest))
@@ -497,5 +524,10 @@ def run_core_exe(exe: Path, frames: np.ndarray, n_out: int, *, seed: int | None 
     figures = {}
     for item in p.stdout.split():
         k, _, v = item.partition("=")
-        figures[k] = [int(x) for x in v.split(",") if x] if "sof" in k else int(v)
+        if k == "fault_hits":
+            figures[k] = [dict(zip(("op", "beat", "resp", "cycle"),
+                                   (op, *map(int, rest))))
+                          for op, *rest in (x.split(":") for x in v.split(",") if x)]
+        else:
+            figures[k] = [int(x) for x in v.split(",") if x] if "sof" in k else int(v)
     return CoreRun(tdata, raw[:, 8] & 1, (raw[:, 8] >> 1) & 1, figures)

@@ -31,7 +31,11 @@
 // one line per tree: "n w0 ... w(n-1)" in hex), sets the threshold and loads the forest
 // into the inactive bank and commits it, before the video starts.  Options may stand
 // anywhere among the arguments.  --mem-latency=N (DDR builds) delays every read burst and
-// write response of the memory model by N cycles (below).
+// write response of the memory model by N cycles (below).  --fault=SPEC (DDR builds,
+// repeatable) answers chosen memory beats with an error (Faults below) and adds the figure
+// fault_hits.  --flags=FILE gives the input's framing beat by beat: one byte per pixel of
+// <pixels.u8>, tuser | tlast << 1 (malformed frames included); the pixel count is then the
+// file's size, <frames> is ignored and lat_max is -1.
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -107,12 +111,113 @@ static void port_set(VlWide<N> &p, const uint8_t *b, int n) {
     }
 }
 
+// ---- Error responses (--fault=SPEC): the rules of tauflow.sim.faults ----------------
+//
+// The same rule language and selection as the Python benches' FaultyMemory (that
+// module's docstring): a spec "op:name=value,..." (op read or write; resp slverr or
+// decerr; first, count, lo, hi, p, seed, limit), beats of each direction numbered from 0
+// in the order the memory serves them (a read beat when first presented, a write beat
+// when stored), the first rule whose selectors all hold decides, each rule with its own
+// SplitMix64 drawn once per beat the index and address selectors let through.  A read
+// beat hit is answered with zero data and the rule's rresp; a write beat hit is dropped
+// (the old bytes stay) and its burst's bresp is the largest code of its beats hit.  The
+// specs come from Fault.spec, which has validated them; a spec this parser cannot read
+// stops the run.
+class Faults {
+  public:
+    bool add(const std::string &spec) {
+        Rule r;
+        const size_t colon = spec.find(':');
+        const std::string op = spec.substr(0, colon);
+        if (op != "read" && op != "write") return false;
+        r.write = op == "write";
+        std::string rest = colon == std::string::npos ? "" : spec.substr(colon + 1);
+        while (!rest.empty()) {
+            const size_t comma = rest.find(',');
+            const std::string item = rest.substr(0, comma);
+            rest = comma == std::string::npos ? "" : rest.substr(comma + 1);
+            const size_t eq = item.find('=');
+            if (eq == std::string::npos) return false;
+            const std::string k = item.substr(0, eq), v = item.substr(eq + 1);
+            char *end = nullptr;
+            if (k == "resp") {
+                if (v == "slverr") r.code = 2;
+                else if (v == "decerr") r.code = 3;
+                else return false;
+                continue;
+            }
+            if (k == "p") {
+                r.p = std::strtod(v.c_str(), &end);
+            } else {
+                const uint64_t x = std::strtoull(v.c_str(), &end, 0);
+                if (k == "first") r.first = x;
+                else if (k == "count") r.count = x;
+                else if (k == "lo") r.lo = x;
+                else if (k == "hi") r.hi = x;
+                else if (k == "seed") r.rng = tauflow::SplitMix64(x);
+                else if (k == "limit") r.limit = x;
+                else return false;
+            }
+            if (end == v.c_str() || *end) return false;
+        }
+        rules_.push_back(r);
+        return true;
+    }
+
+    bool any() const { return !rules_.empty(); }
+
+    // The response code (0 OKAY) of the next beat of its direction: len bytes at addr.
+    int select(bool write, uint64_t addr, int len, long cycle) {
+        const uint64_t k = beat_[write]++;
+        for (Rule &r : rules_) {
+            if (r.write != write) continue;
+            if (k < r.first || (r.count && k >= r.first + r.count)) continue;
+            if (addr + static_cast<uint64_t>(len) <= r.lo || (r.hi && addr >= r.hi)) continue;
+            if (r.p < 1 && r.rng.u32() >= static_cast<uint32_t>(r.p * 4294967296.0)) continue;
+            if (r.limit && r.hits >= r.limit) continue;
+            ++r.hits;
+            hits_.push_back({write, k, r.code, cycle});
+            return r.code;
+        }
+        return 0;
+    }
+
+    // "op:beat:resp:cycle" of every beat hit, comma-separated.
+    std::string text() const {
+        std::string out;
+        for (const Hit &h : hits_)
+            out += (out.empty() ? "" : ",") + std::string(h.write ? "write" : "read") + ":" +
+                   std::to_string(h.beat) + ":" + std::to_string(h.code) + ":" +
+                   std::to_string(h.cycle);
+        return out;
+    }
+
+  private:
+    struct Rule {
+        bool write = false;
+        int code = 2;
+        uint64_t first = 0, count = 0, lo = 0, hi = 0, limit = 0, hits = 0;
+        double p = 1.0;
+        tauflow::SplitMix64 rng{0};
+    };
+    struct Hit {
+        bool write;
+        uint64_t beat;
+        int code;
+        long cycle;
+    };
+    std::vector<Rule> rules_;
+    uint64_t beat_[2] = {0, 0};
+    std::vector<Hit> hits_;
+};
+
 class AxiMem {
   public:
     static constexpr int BUS = static_cast<int>(sizeof(Vtop::m_axi___05Fwdata));  // bytes
 
-    AxiMem(Vtop *top, const std::string &pattern, uint64_t seed, long latency)
+    AxiMem(Vtop *top, const std::string &pattern, uint64_t seed, long latency, Faults *faults)
         : top_(top), stall_(tauflow::Stall(pattern, seed).stalls()), latency_(latency),
+          faults_(faults),
           rng_(seed + 5),
           go_{{pattern, seed}, {pattern, seed + 1}, {pattern, seed + 2}, {pattern, seed + 3},
               {pattern, seed + 4}} {}
@@ -133,7 +238,7 @@ class AxiMem {
         AXI(arready) = ar_.size() < 16 && go[3];
         if (!b_shown_ && !b_.empty() && b_.front().due <= cycle && go[2]) {
             AXI(bid) = b_.front().id;
-            AXI(bresp) = 0;  // OKAY
+            AXI(bresp) = b_.front().resp;
             b_shown_ = true;
         }
         AXI(bvalid) = b_shown_;
@@ -143,10 +248,12 @@ class AxiMem {
             int lo, hi;
             uint64_t addr = beat_addr(a, r_beat_, lo, hi);
             grow(addr - lo + hi);
-            for (int k = lo; k < hi; ++k) beat[k] = mem_[addr - lo + k];
+            const int code = faults_->select(false, addr, hi - lo, cycle);
+            if (!code)
+                for (int k = lo; k < hi; ++k) beat[k] = mem_[addr - lo + k];
             port_set(AXI(rdata), beat, BUS);
             AXI(rid) = a.id;
-            AXI(rresp) = 0;  // OKAY
+            AXI(rresp) = code;
             AXI(rlast) = r_beat_ == a.len;
             r_shown_ = true;
         }
@@ -199,7 +306,9 @@ class AxiMem {
             int lo, hi;
             uint64_t addr = beat_addr(a, w_beat_, lo, hi);
             grow(addr - lo + hi);
-            for (int k = lo; k < hi; ++k)
+            const int code = faults_->select(true, addr, hi - lo, cycle);
+            if (code > w_code_) w_code_ = code;
+            for (int k = lo; k < hi && !code; ++k)
                 if (wb.strb[k]) mem_[addr - lo + k] = wb.data[k];
             bool end = w_beat_ == a.len;
             if (wb.last != end)
@@ -207,10 +316,11 @@ class AxiMem {
                                 : "wlast before the last beat of a write burst");
             w_.pop_front();
             if (end) {
-                b_.push_back(
-                    {0, 0, 0, 0, a.id, cycle + 1 + latency_ + (stall_ ? rng_.below(9) : 0)});
+                b_.push_back({0, 0, 0, 0, a.id,
+                              cycle + 1 + latency_ + (stall_ ? rng_.below(9) : 0), w_code_});
                 aw_.pop_front();
                 w_beat_ = 0;
+                w_code_ = 0;
             } else {
                 ++w_beat_;
             }
@@ -232,6 +342,7 @@ class AxiMem {
         int len, size, type;
         uint32_t id;
         long due;
+        int resp;     // B: the burst's response code
     };
     struct WBeat {
         uint8_t data[BUS];
@@ -240,7 +351,7 @@ class AxiMem {
     };
 
     Burst burst(uint64_t addr, int len, int size, int type, uint32_t id, const char *ch) {
-        Burst b{addr, len, size, type, id, 0};
+        Burst b{addr, len, size, type, id, 0, 0};
         char msg[160];
         if (type != 1) {
             std::snprintf(msg, sizeof msg, "%s burst type %d at 0x%llx (only INCR is modelled)",
@@ -344,12 +455,13 @@ class AxiMem {
     Vtop *top_;
     bool stall_;
     long latency_;                // --mem-latency
+    Faults *faults_;              // --fault
     tauflow::SplitMix64 rng_;     // read and write response latencies
     tauflow::Stall go_[5];        // aw, w, b, ar, r
     std::vector<uint8_t> mem_;
     std::deque<Burst> aw_, ar_, b_;
     std::deque<WBeat> w_;
-    int w_beat_ = 0, r_beat_ = 0;
+    int w_beat_ = 0, r_beat_ = 0, w_code_ = 0;
     bool b_shown_ = false, r_shown_ = false, w_held_ = false, touched_ = false;
     WBeat w_prev_{};
     Held held_{false, 0, 0, false, 0, 0};
@@ -360,14 +472,17 @@ class AxiMem {
 #endif
 
 int main(int argc, char **argv) {
-    const char *opt_forest = nullptr, *opt_threshold = nullptr;
+    const char *opt_forest = nullptr, *opt_threshold = nullptr, *opt_flags = nullptr;
     long opt_mem_latency = 0;
+    std::vector<std::string> opt_faults;
     {
         int k = 1;
         for (int j = 1; j < argc; ++j) {
             const std::string a = argv[j];
             if (a.rfind("--forest=", 0) == 0) opt_forest = argv[j] + 9;
             else if (a.rfind("--threshold=", 0) == 0) opt_threshold = argv[j] + 12;
+            else if (a.rfind("--flags=", 0) == 0) opt_flags = argv[j] + 8;
+            else if (a.rfind("--fault=", 0) == 0) opt_faults.push_back(argv[j] + 8);
             else if (a.rfind("--mem-latency=", 0) == 0) {
                 char *end = nullptr;
                 opt_mem_latency = std::strtol(argv[j] + 14, &end, 10);
@@ -382,11 +497,18 @@ int main(int argc, char **argv) {
         argc = k;
     }
 #ifndef TB_DDR
-    if (opt_mem_latency) {
-        std::fprintf(stderr, "tb_core: --mem-latency needs a build with the AXI4 memory model "
-                             "(-DTB_DDR=1)\n");
+    if (opt_mem_latency || !opt_faults.empty()) {
+        std::fprintf(stderr, "tb_core: --mem-latency / --fault need a build with the AXI4 "
+                             "memory model (-DTB_DDR=1)\n");
         return 2;
     }
+#else
+    Faults faults;
+    for (const std::string &spec : opt_faults)
+        if (!faults.add(spec)) {
+            std::fprintf(stderr, "tb_core: cannot read the fault spec %s\n", spec.c_str());
+            return 2;
+        }
 #endif
 #ifndef TB_DRIVER
     if (opt_forest || opt_threshold) {
@@ -414,7 +536,19 @@ int main(int argc, char **argv) {
         return 2;
     }
 
-    std::vector<uint8_t> px(static_cast<size_t>(w * h * n));
+    // The input's framing: generated (tuser on each frame's first pixel, tlast at each
+    // line's end), or beat by beat from --flags.
+    std::vector<uint8_t> in_flags;
+    if (opt_flags) {
+        FILE *g = std::fopen(opt_flags, "rb");
+        if (!g) {
+            std::fprintf(stderr, "tb_core: cannot read %s\n", opt_flags);
+            return 2;
+        }
+        for (int c; (c = std::fgetc(g)) != EOF;) in_flags.push_back(static_cast<uint8_t>(c));
+        std::fclose(g);
+    }
+    std::vector<uint8_t> px(opt_flags ? in_flags.size() : static_cast<size_t>(w * h * n));
     FILE *f = std::fopen(in_path.c_str(), "rb");
     if (!f || std::fread(px.data(), 1, px.size(), f) != px.size()) {
         std::fprintf(stderr, "tb_core: cannot read %zu pixels from %s\n", px.size(), in_path.c_str());
@@ -434,7 +568,7 @@ int main(int argc, char **argv) {
     top->s_axis___05Ftvalid = 0;
     top->m_axis___05Ftready = 0;
 #ifdef TB_DDR
-    AxiMem axi(top.get(), pattern, seed + 2, opt_mem_latency);
+    AxiMem axi(top.get(), pattern, seed + 2, opt_mem_latency, &faults);
     axi.idle();
 #endif
     top->rst = 1;
@@ -470,11 +604,11 @@ int main(int argc, char **argv) {
     data.reserve(static_cast<size_t>(n_out));
     flags.reserve(static_cast<size_t>(n_out));
     long cycle = 0, next = 0, extra = 0, after = -1;
-    const long total = w * h * n;
+    const long total = static_cast<long>(px.size());
     // Waits: the longest run of cycles s_axis was offered and refused, and (one result
     // beat per input pixel, no downsampling) the longest time from a pixel's input
     // transfer to its result beat's output transfer.
-    const bool per_beat = n_out == total;
+    const bool per_beat = n_out == total && !opt_flags;
     std::vector<long> in_cycle;
     if (per_beat) in_cycle.reserve(static_cast<size_t>(total));
     long refused = 0, in_wait_max = 0, lat_max = -1;
@@ -487,11 +621,14 @@ int main(int argc, char **argv) {
         const bool go = go_in->next();
         if (!offer && next < total && go) offer = true;
         top->s_axis___05Ftvalid = offer;
+        bool first = false;
         if (offer) {
             long x = next % w, y = (next / w) % h;
+            first = opt_flags ? (in_flags[static_cast<size_t>(next)] & 1) : (x == 0 && y == 0);
             top->s_axis___05Ftdata = px[static_cast<size_t>(next)];
-            top->s_axis___05Ftuser = (x == 0 && y == 0);
-            top->s_axis___05Ftlast = (x == w - 1);
+            top->s_axis___05Ftuser = first;
+            top->s_axis___05Ftlast = opt_flags ? (in_flags[static_cast<size_t>(next)] >> 1) & 1
+                                               : (x == w - 1);
         }
         top->m_axis___05Ftready = go_out->next();
 #ifdef TB_DDR
@@ -507,7 +644,7 @@ int main(int argc, char **argv) {
 #endif
         bool in_x = top->s_axis___05Ftvalid && top->s_axis___05Ftready;
         bool out_x = top->m_axis___05Ftvalid && top->m_axis___05Ftready;
-        if (in_x && next % (w * h) == 0) in_sof.push_back(cycle);
+        if (in_x && first) in_sof.push_back(cycle);
         refused = (top->s_axis___05Ftvalid && !top->s_axis___05Ftready) ? refused + 1 : 0;
         if (refused > in_wait_max) in_wait_max = refused;
         if (in_x && per_beat) in_cycle.push_back(cycle);
@@ -566,6 +703,7 @@ int main(int argc, char **argv) {
     std::printf(" mem_rd=%ld mem_wr=%ld mem_lo=%llu mem_hi=%llu", axi.reads(), axi.writes(),
                 static_cast<unsigned long long>(axi.lo()),
                 static_cast<unsigned long long>(axi.hi()));
+    if (faults.any()) std::printf(" fault_hits=%s", faults.text().c_str());
 #endif
     std::printf("\n");
     return extra ? 1 : 0;

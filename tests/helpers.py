@@ -33,13 +33,14 @@ from tauflow.rtl.framer import FrameError
 from tauflow.rtl.pipeline import Build
 from tauflow.sim.stalls import STALLS
 
+from conftest import record_beats, record_count
 from rtl_bench import REGRESS_ONLY
 
 __all__ = ["QUICK", "small_forest", "image", "frames_of", "pixel_columns",
            "expected_results", "SETTINGS", "SETTING_IDS", "STALL_CASES", "random_qforest",
            "random_features", "small_set", "forest_cycles", "random_temporal",
            "real_temporal", "temporal_columns", "flow_config", "random_flow", "flow_set",
-           "div_set", "mend", "pack", "got_beats"]
+           "div_set", "mend", "pack", "got_beats", "check_tainted"]
 
 
 # --- the pipeline and the core -------------------------------------------------------
@@ -392,3 +393,47 @@ def got_beats(cfg, build, res, want) -> np.ndarray:
             mask = ((1 << f.width) - 1) << f.offset
             got = np.where(want["known"], got, got & ~mask)
     return got
+
+
+def check_tainted(cfg, build, res, want, shape, bad, hits) -> tuple[list[int], int]:
+    """Check a Verilator-testbench run (:class:`~tauflow.sim.runner.CoreRun` ``res``) of
+    mended frames with malformed frames ``bad`` (their indices) and memory errors
+    ``hits`` (its ``fault_hits``) against the model's results ``want``: one result frame
+    per frame begun, framed; every result the model's or INVALID; every frame whose
+    window holds no malformed frame and no faulty word the model's exactly; some results
+    the model has valid INVALID (the rules were exercised) and valid results again after
+    a tainted frame.  Tainted: a malformed frame ``b``'s ``b .. b + nt - 1``; for an
+    error while input frame ``f`` was the newest begun, ``f - 1 .. f + nt`` (the result
+    frame then leaving, to the bus-error test's rule with a frame's margin).  Returns
+    ``(clean frames, results INVALID where the model's are valid)``."""
+    h, w = shape
+    n = len(want["ttc"]) // (h * w)
+    record_count(len(res.tdata), n * h * w)
+    assert len(res.tdata) == n * h * w
+    k = np.arange(n * h * w)
+    assert np.array_equal(res.tuser, (k % (h * w) == 0).astype(np.uint8))
+    assert np.array_equal(res.tlast, (k % w == w - 1).astype(np.uint8))
+    exp = pack(cfg, True, want)
+    got = got_beats(cfg, build, {"beats": [f"{int(v):x}" for v in res.tdata]}, want)
+    invalid = fixed.INVALID(cfg)
+    codes = np.array([int(v) & 0xFF for v in got])
+    assert ((codes == invalid) | (got == exp)).all(), "a result neither the model's nor INVALID"
+    in_sof = np.array(res.figures["in_sof"])
+    tainted = set()
+    for b in bad:
+        tainted |= set(range(b, b + cfg.nt))
+    for x in hits:
+        f = int(np.searchsorted(in_sof, x["cycle"], side="right")) - 1
+        tainted |= set(range(f - 1, f + cfg.nt + 1))
+    got, exp, codes = got.reshape(n, -1), exp.reshape(n, -1), codes.reshape(n, -1)
+    clean = [j for j in range(cfg.nt - 1, n) if j not in tainted]
+    for j in clean:
+        assert np.array_equal(got[j], exp[j]), (f"frame {j}: no malformed frame or faulty "
+                                                f"word in its window, yet it differs")
+    record_beats(len(clean) * h * w)
+    lost = sum(int(((codes[j] == invalid) & (exp[j] & 0xFF != invalid)).sum())
+               for j in sorted(tainted) if 0 <= j < n)
+    assert lost > 0, "no result the model has valid came out INVALID"
+    assert any(j - 1 in tainted and (exp[j] & 0xFF != invalid).any() for j in clean), \
+        "no valid results after a tainted frame"
+    return clean, lost

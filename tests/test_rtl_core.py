@@ -20,12 +20,14 @@ import pytest
 from tauflow.model import fixed, train
 from tauflow.model.fixed import FixedModel
 from tauflow.rtl.core import ID, VERSION, Core, out_layout, registers
+from tauflow.rtl.framer import FrameError
 from tauflow.rtl.regmap import core_map
 from tauflow.sim import runner
 from tauflow.sim.stalls import STALLS, pattern
 
 from conftest import record_beats, record_count
-from helpers import QUICK, expected_results, frames_of, got_beats, mend, pack, small_forest
+from helpers import (QUICK, check_tainted, expected_results, frames_of, got_beats, mend, pack,
+                     small_forest)
 
 
 def offsets(cfg, build):
@@ -363,6 +365,43 @@ def test_core_verilator_testbench_ddr(seed):
     chunks = n * h * w // 16                  # the pipeline's DdrHistory: 16-pixel bursts
     assert fig["mem_wr"] == chunks
     assert fig["mem_rd"] % (cfg.nt - 1) == 0 and fig["mem_rd"] >= chunks * (cfg.nt - 1)
+
+
+@pytest.mark.parametrize("seed", [None, 7], ids=["no-stall", "random-stall"])
+def test_core_verilator_testbench_faults(seed):
+    """The Verilator-only testbench's malformed input (``--flags``) and memory errors
+    (``--fault``, the rules of :mod:`tauflow.sim.faults`; the soak mixes both in at
+    random): a short line in frame 2, a DECERR on one write beat of frame 1 and a SLVERR
+    on one read beat of frame ``nt + 4``.  Exactly those beats are hit; one result frame
+    per frame begun; every result the model's (on the mended frames) or INVALID; every
+    frame whose window holds neither the malformed frame nor a faulty word exact."""
+    from tauflow.rtl.ddr_history import DdrHistory
+    from tauflow.sim.faults import Fault
+    cfg, forest = small_forest()
+    build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
+    h, w = 32, 40
+    src = frames_of("looming", cfg, 2 * cfg.nt + 8, h, w)
+    packets = [(f[y], y == 0) for f in src for y in range(h)]
+    packets[2 * h + 5] = (packets[2 * h + 5][0][:w - 9], False)
+    frames, errors = mend(packets, w, h)
+    frames = np.array(frames)
+    n = len(frames)
+    exe = core_exe(cfg, forest, build, w, h, "core-exe-small-quick-ddr")
+    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
+    bus = dut.signature.members["m_axi"].signature.data_width // 8
+    rd, wr = (b * h * w // bus for b in DdrHistory.bytes_per_pixel(cfg))
+    beats = {"write": wr + wr // 2, "read": (cfg.nt + 4) * rd + rd // 2}
+    faults = [Fault("write", resp="decerr", first=beats["write"], count=1),
+              Fault("read", first=beats["read"], count=1)]
+    res = runner.run_core_exe(exe, None, n * h * w, seed=seed, run_name=f"faults-s{seed}",
+                              packets=packets, size=(w, h), faults=faults)
+    hits = res.figures["fault_hits"]
+    assert sorted((x["op"], x["beat"], x["resp"]) for x in hits) == [
+        ("read", beats["read"], 2), ("write", beats["write"], 3)]
+    assert errors == [FrameError.SHORT_LINE]
+    want, _ = expected_results(cfg, forest, frames, True)
+    clean, _ = check_tainted(cfg, build, res, want, (h, w), [2], hits)
+    assert clean[-1] == n - 1 and len(clean) >= 4
 
 
 def test_core_malformed_frames():

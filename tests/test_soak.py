@@ -1,4 +1,5 @@
-"""Soak (``make regress``): 1,000 frames through the Verilator-only testbench.
+"""Soak (``make regress``): 1,000 frames through the Verilator-only testbench, clean and
+with malformed frames and memory errors mixed in.
 
 The small configuration in the fast build's form (folded spatial lanes, forest lanes,
 DDR frame store behind the testbench's AXI4 memory model), random stalls on every port
@@ -9,6 +10,14 @@ is compared with the fixed-point model; a beat lost or invented fails the testbe
 (exactly ``n_out`` beats, then 1,000 quiet cycles).  The testbench's longest input
 refusal and longest pixel-to-result time are checked against the bounds the data sheet
 states (``LATENCY_BOUND``, ``REFUSAL_BOUND``) and printed.
+
+The second soak mixes into the same kind of stream, at seeded random places, malformed
+frames (a short line, stray pixels, a frame cut short by an early ``sof``, a missing
+``tlast``: the framer's mending rule, ``helpers.mend``) and memory errors (SLVERR on read
+beats, DECERR on write beats, drawn per beat: ``tauflow.sim.faults`` rules in the
+testbench's memory model).  Every result beat is the model's on the mended frames or
+INVALID; every frame whose window holds no malformed frame and no faulty word is the
+model's exactly; one result frame leaves per frame begun.
 """
 
 from __future__ import annotations
@@ -18,10 +27,13 @@ import pytest
 
 from tauflow.model import data, sequences
 from tauflow.rtl.core import Core
+from tauflow.rtl.ddr_history import DdrHistory
 from tauflow.sim import runner
+from tauflow.sim.faults import Fault
 
 from conftest import record_beats
-from helpers import QUICK, expected_results, got_beats, pack, small_forest
+from helpers import (QUICK, check_tainted, expected_results, got_beats, mend, pack,
+                     small_forest)
 
 pytestmark = pytest.mark.slow
 
@@ -92,3 +104,69 @@ def test_soak_1000_frames():
 #: more than 2,000 cycles (measured 2026-12-18: 1.021 times, and 1,303 cycles).
 LATENCY_BOUND = 1.25
 REFUSAL_BOUND = 2000
+
+
+#: The malformations mixed in (``test_core_malformed_frames`` has one of each).
+MALFORMED = ("short", "stray", "early", "tlast")
+
+
+def malform(frames: np.ndarray, k: int, rng) -> tuple[list, dict[int, str]]:
+    """Line packets (``(pixels, sof)``) of ``frames`` with ``k`` frames, at seeded random
+    places past the first window, malformed one way each; ``{frame: kind}``."""
+    n, h, w = frames.shape
+    packets = [(f[y], y == 0) for f in frames for y in range(h)]
+    picks = rng.choice(np.arange(20, n - 1), k, replace=False)
+    bad = {int(f): MALFORMED[int(rng.integers(len(MALFORMED)))] for f in picks}
+    for fi in sorted(bad, reverse=True):
+        j = fi * h + int(rng.integers(1, h - 2))           # a line inside the frame
+        kind = bad[fi]
+        if kind == "short":
+            packets[j] = (packets[j][0][:int(rng.integers(1, w))], False)
+        elif kind == "stray":                              # after the frame's last line
+            packets.insert(fi * h + h, (np.full(int(rng.integers(1, 2 * w)), 17, np.uint8),
+                                        False))
+        elif kind == "early":                              # the rest of the frame lost
+            del packets[j:fi * h + h]
+        else:                                              # two lines joined
+            packets[j] = (np.concatenate([packets[j][0], packets[j + 1][0]]), False)
+            del packets[j + 1]
+    return packets, bad
+
+
+def test_soak_malformed_frames_and_memory_errors():
+    cfg, forest = small_forest()
+    h, w, n = 32, 40, 1000
+    src = scene_stream(cfg, n, h, w, seed=2027)
+    rng = np.random.default_rng(2027)
+    packets, bad = malform(src, 12, rng)
+    frames, errors = mend(packets, w, h)
+    frames = np.array(frames)
+    assert len(frames) == n and len(errors) >= len(bad)
+    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=SOAK_BUILD)
+    exe = runner.build_core_exe(dut, name="core-exe-small-quick-fast")
+    # About 8 error responses each way over the run, drawn per beat.
+    bus = dut.signature.members["m_axi"].signature.data_width // 8
+    rd, wr = (b * h * w * n // bus for b in DdrHistory.bytes_per_pixel(cfg))
+    faults = [Fault("read", resp="slverr", p=8 / rd, seed=5),
+              Fault("write", resp="decerr", p=8 / wr, seed=6)]
+    res = runner.run_core_exe(exe, None, n * h * w, seed=13, run_name="soak-faults",
+                              packets=packets, size=(w, h), faults=faults)
+    fig = res.figures
+    hits = fig["fault_hits"]
+    assert {x["op"] for x in hits} == {"read", "write"}, hits
+    assert {x["resp"] for x in hits} == {f.code for f in faults}
+    want, _ = expected_results(cfg, forest, frames, True)
+    clean, lost = check_tainted(cfg, SOAK_BUILD, res, want, (h, w), bad, hits)
+    assert len(clean) > n // 2
+    print(f"\nsoak with faults: {n} frames of {w}x{h} ({len(bad)} malformed: "
+          f"{sorted(bad.items())}; {len(errors)} framer errors), {len(hits)} memory errors "
+          f"({sum(x['op'] == 'read' for x in hits)} read, "
+          f"{sum(x['op'] == 'write' for x in hits)} write); {len(clean)} frames exact, "
+          f"{n - len(clean)} with a malformed frame or faulty word in the window "
+          f"(compared: model or INVALID; {lost} results INVALID where the model's are "
+          f"valid); {fig['cycles']} cycles; longest input refusal {fig['in_wait_max']} "
+          f"cycles")
+    # An early sof makes the framer pad the rest of that frame while the next waits: the
+    # refusal bound grows by a frame's time (at the stream's measured cycles per pixel).
+    per_px = fig["cycles"] / (n * h * w)
+    assert fig["in_wait_max"] <= REFUSAL_BOUND + 1.25 * per_px * h * w
