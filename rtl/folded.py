@@ -229,26 +229,39 @@ class FoldedFilter(wiring.Component):
         active = Signal(name="active")
         j = Signal(range(period), name="j")
         k = Signal(range(r + 1), name="k")
-        reading = Signal(name="reading")
-        m.d.comb += reading.eq(active & (j < ns))
+        # The control's decisions come from registers (each kept equal to the expression
+        # in its comment, updated with the state it follows): no adder or multiplexer
+        # between the walk's counters and the input's ready.
+        reading = Signal(name="reading")            # active & (j < ns)
+        turn = Signal(name="turn", init=1)          # ~active | (j == period - 1)
+        o_first = Signal(name="o_first", init=1)    # (oa == phase) & (ob == 0)
+        need_a = Signal(range(A), name="need_a",    # min(oa + r, A - 1)
+                        init=min(phase + r, A - 1))
+        o_d = Signal(range(A + D), name="o_d", init=phase + D - r)    # oa + D - r
+        c_d = Signal(range(A + D), name="c_d")                        # ca + D - r
+        ia_a = Signal(range(2 * A), name="ia_a", init=A)              # ia + A
 
         # Output `(oa, ob)` may start: its last element inside the frame is written.
-        need_a = Signal(range(A), name="need_a")
-        m.d.comb += need_a.eq(Mux(oa + r > A - 1, A - 1, oa + r))
         written = Signal(name="written")
         m.d.comb += written.eq((ahead != 0) | (ia > need_a) | ((ia == need_a) & (ib > ob)))
         # Input `(ia, ib)` may be written: every output up to (ia + ahead_u A - r - 1, ib)
-        # is done, counting from the first unfinished one (the one being read, if any).
+        # is done, counting from the first unfinished one (u: the one being read, if any,
+        # else the next): u + D - r > ia + (ahead_u != 0) A, or equal and ub > ib.  The
+        # four cases (reading or not, ahead_u zero or not) compare in parallel.
         wrap = Signal(name="wrap")
-        m.d.comb += wrap.eq(reading & (oa == phase) & (ob == 0))
-        ua, ub = Mux(reading, ca, oa), Mux(reading, cb, ob)
+        m.d.comb += wrap.eq(reading & o_first)
         ahead_u = Signal(2, name="ahead_u")
         m.d.comb += ahead_u.eq(ahead + wrap)
-        lim = Signal(range(2 * A + D + 2), name="lim")
-        m.d.comb += lim.eq(ia + Mux(ahead_u != 0, A, 0))
+        fits = {}
+        for rd, (u_d, ub) in ((0, (o_d, ob)), (1, (c_d, cb))):
+            later = ub > ib
+            for x, lim in ((0, ia), (1, ia_a)):
+                fits[rd, x] = Signal(name=f"fits{rd}{x}")
+                m.d.comb += fits[rd, x].eq((u_d > lim) | ((u_d == lim) & later))
         free = Signal(name="free")
-        m.d.comb += free.eq((ahead_u <= 1) & ((ua + D - r > lim)
-                                              | ((ua + D - r == lim) & (ub > ib))))
+        m.d.comb += free.eq((ahead_u <= 1) & Mux(reading, Mux(ahead_u != 0, fits[1, 1],
+                                                                fits[1, 0]),
+                                                  Mux(ahead_u != 0, fits[0, 1], fits[0, 0])))
 
         take = Signal(name="take")
         m.d.comb += [take.eq(self.i.valid & free), self.i.ready.eq(en & free)]
@@ -259,7 +272,8 @@ class FoldedFilter(wiring.Component):
         with dp.If(take):
             with dp.If(ib == B - 1):
                 dp.d.sync += [ib.eq(0), ibase.eq(inc(ibase)),
-                              ia.eq(Mux(ia == A - 1, 0, ia + 1))]
+                              ia.eq(Mux(ia == A - 1, 0, ia + 1)),
+                              ia_a.eq(Mux(ia == A - 1, A, ia_a + 1))]
             with dp.Else():
                 dp.d.sync += ib.eq(ib + 1)
 
@@ -267,11 +281,12 @@ class FoldedFilter(wiring.Component):
         lo_base, hi_base = Signal(range(N), name="lo_base"), Signal(range(N), name="hi_base")
         lo_lim, hi_lim = Signal(range(A), name="lo_lim"), Signal(range(A), name="hi_lim")
         start = Signal(name="start")
-        m.d.comb += start.eq(written & (~active | (j == period - 1)))
+        m.d.comb += start.eq(written & turn)
         o_wrap = Signal(name="o_wrap")
         m.d.comb += o_wrap.eq(start & o_end_a & (ob == B - 1))
         with dp.If(start):
             dp.d.sync += [active.eq(1), j.eq(0), k.eq(0), ca.eq(oa), cb.eq(ob),
+                          reading.eq(1), turn.eq(0), c_d.eq(o_d), o_first.eq(0),
                           cbase.eq(obase), lo_lim.eq(oa), hi_lim.eq(A - 1 - oa),
                           lo_base.eq(dec(obase)), hi_base.eq(inc(obase)),
                           c_eol.eq(ob == B - 1 if not along_x else o_end_a),
@@ -283,13 +298,20 @@ class FoldedFilter(wiring.Component):
                     last = phase + step * ((A - 1 - phase) // step)
                     dp.d.sync += obase.eq(Mux(o_end_a, add(obase, (A - last + phase) * B),
                                               add(obase, step * B)))
-                dp.d.sync += [ob.eq(0), oa.eq(Mux(o_end_a, phase, oa + step))]
+                dp.d.sync += [ob.eq(0), oa.eq(Mux(o_end_a, phase, oa + step)),
+                              o_first.eq(o_end_a),   # (oa never below phase)
+                              o_d.eq(Mux(o_end_a, phase + D - r, o_d + step)),
+                              need_a.eq(Mux(o_end_a, min(phase + r, A - 1),
+                                            Mux(oa + step + r > A - 1, A - 1,
+                                                oa + step + r)))]
                 if along_x:
                     with dp.If(o_end_a):
                         dp.d.sync += oy.eq(Mux(oy == h - 1, 0, oy + 1))
             with dp.Else():
                 dp.d.sync += ob.eq(ob + 1)
         with dp.Elif(active):
+            # (period >= ns: j < ns - 1 is never the walk's last cycle)
+            dp.d.sync += [reading.eq(j < ns - 1), turn.eq(j >= period - 2)]
             with dp.If(j == period - 1):
                 dp.d.sync += active.eq(0)
             with dp.Else():
