@@ -350,9 +350,11 @@ def _mod(a, b, n):
     return (Value.cast(a) + (1 << n) - b)[:n]
 
 
-def ddr_history_harness(ddr_cls=None, *, lemmas=True, nt=None, **changes) -> Harness:
+def ddr_history_harness(ddr_cls=None, *, lemmas=True, nt=None, progress: int = 0,
+                        refusal: int | None = None, **changes) -> Harness:
     """DdrHistory's AXI4 master port (``m_axi``) against a memory that obeys AXI4 and is
-    otherwise free (any ready, any response, any delay).  Master rules asserted:
+    otherwise free (any ready, any response, any delay; with ``progress`` ``k``, a memory
+    and a consumer that answer: see below).  Master rules asserted:
 
     - AW, W, AR: :func:`hold` (valid and the whole payload until ready);
     - limits: ``*burst`` INCR, ``2 ** *size`` the bus width in bytes, ``*len + 1`` the
@@ -368,7 +370,14 @@ def ddr_history_harness(ddr_cls=None, *, lemmas=True, nt=None, **changes) -> Har
     Assumed of the memory: R only while a read burst is outstanding, ``rlast`` exactly
     on beat ``arlen``; B only for a write burst whose AW and last W were taken; R and B
     held while not ready.  A reset resets the memory's state too.  ``lemmas`` adds the
-    invariants on the history's registers that make the proof inductive."""
+    invariants on the history's registers that make the proof inductive.
+
+    ``progress`` ``k`` > 0 (:func:`ddr_history_progress_harness`): also assumed, each at
+    least once in every ``k`` cycles: ``arready``, ``awready``, ``wready`` and ``o.ready``
+    high; ``rvalid`` while a read burst is outstanding, ``bvalid`` while a write burst's
+    last beat is in and its response is not; asserted: an input beat is refused at most
+    ``refusal`` (default :func:`ddr_progress_bound`) cycles in a row, and an output beat
+    waits at most ``k - 1``."""
     from tauflow.rtl.axi4 import BURST_INCR
     from tauflow.rtl.ddr_history import DdrHistory
     cfg = small_cfg() if nt is None else small_cfg().replace(nt=nt)
@@ -440,8 +449,9 @@ def ddr_history_harness(ddr_cls=None, *, lemmas=True, nt=None, **changes) -> Har
         Assume(~axi.bvalid | ((wr_out != 0) & (_mod(cnt["wl"], cnt["b"], n) != 0))),
         Cover((cnt["wl"] != 0) & (cnt["rl"] != 0)),
         Cover(cnt["b"] != 0),
-        Cover(rd_out == limit * banks),
     ]
+    if not progress:     # (a fair memory answers before the slots' reads are all out)
+        m.d.comb += Cover(rd_out == limit * banks)
 
     if lemmas:
         base = d._base
@@ -473,12 +483,61 @@ def ddr_history_harness(ddr_cls=None, *, lemmas=True, nt=None, **changes) -> Har
             Assert(rd_out == _mod(banks * reading, to_issue + v["r_j"] + (r_v & r_end), n),
                    "lemma: read bursts outstanding"),
             Assert(rb == Mux(r_seen == beats, 0, r_seen), "lemma: R beats"),
+            Assert(v["r_beat"] < beats, "lemma: r_beat inside the burst"),
         ]
         for k in ("d_off", "a_off"):
             m.d.comb += Assert(v[k] % chunk == 0, f"lemma: {k} aligned")
         for k in ("d_cur_base", "a_cur_base", "a_addr"):
             m.d.comb += Assert(_mod(v[k], base, 16) % chunk == 0, f"lemma: {k} aligned")
+    if progress:
+        k = progress
+        for name, sig in (("arready", axi.arready), ("awready", axi.awready),
+                          ("wready", axi.wready), ("o.ready", d.o.ready),
+                          ("rvalid", axi.rvalid | (rd_out == 0)),
+                          ("bvalid", axi.bvalid | (_mod(cnt["wl"], cnt["b"], n) == 0))):
+            fair(m, name, sig, k)
+        n_in = ddr_progress_bound(d, k) if refusal is None else refusal
+        bounded(m, "ddr.i", d.i.valid & ~d.i.ready, n_in + 1, "a beat refused for")
+        bounded(m, "ddr.o", d.o.valid & ~d.o.ready, k, "a beat waiting for")
     return Harness(m, ports)
+
+
+def ddr_progress_bound(d, k: int = FAIR) -> int:
+    """Cycles a :class:`~tauflow.rtl.ddr_history.DdrHistory` ``d`` with two chunks in
+    flight (``min(slots, chunks per frame)`` = 2) may refuse a waiting input beat in a
+    row, the memory and the consumer ``k``-fair (every ready, and every response due,
+    at least once in ``k`` cycles): ``max(k - 1, 7 - P + k (L (nt - 1 + 1) + 1))``,
+    ``P`` pixels and ``L`` beats a chunk's burst.  The longest chain: chunk ``c``'s
+    reads wait for the write response of chunk ``c - 2``, whose write starts as its
+    last pixel is taken, while chunk ``c - 1``'s ``P`` pixels are taken in ``P``
+    cycles; then the write's AW and ``L`` W beats (``1 + L k`` cycles after its
+    ``awvalid``), its response (``k``), the reads' start (3 cycles to ``arvalid``), the
+    ``nt - 1`` bursts' AR and ``L (nt - 1)`` R beats (``L (nt - 1) k + 1``) and the read
+    data's register and count (2).  Tight: the cover reaches it (``formal/README.md``
+    records the sizes and ``k`` it was checked at)."""
+    if min(d._slots, d._width * d._height // d._burst) != 2:
+        raise ValueError("the bound is derived for two chunks in flight")
+    banks, beats = d._cfg.nt - 1, d._beats
+    return max(k - 1, 7 - d._burst + k * (beats * (banks + 1) + 1))
+
+
+#: Fairness of the memory and the consumer in the DDR history's progress proof (2: the
+#: proof's depth grows with the bound, about 4 k).
+DDR_FAIR = 2
+#: k-induction depth of that proof (the bound plus 6: at the bound plus 3 the induction
+#: step finds unreachable states that wait longer).
+DDR_PROGRESS_DEPTH = 17
+
+
+def ddr_history_progress_harness(ddr_cls=None, *, k=DDR_FAIR, refusal=None, nt=3,
+                                 data_width=64) -> Harness:
+    """DdrHistory progress (small config, ``nt`` 3, 4 x 2 frame, 64-bit bus: two read
+    bursts of one beat a chunk of 4 pixels, two chunks in flight), with its AXI4 rules
+    and lemmas: :func:`ddr_history_harness` ``progress``.  The bound
+    (:func:`ddr_progress_bound`: 11 cycles at ``k`` 2) is proved by k-induction at depth
+    :data:`DDR_PROGRESS_DEPTH`."""
+    return ddr_history_harness(ddr_cls, progress=k, refusal=refusal, nt=nt,
+                               data_width=data_width)
 
 
 # --- mutants: each breaks one rule, and its proof must fail --------------------------
@@ -626,6 +685,9 @@ def _ddr_mutant(kind):
                 m.d.comb += axi.rready.eq(~axi.arvalid)
             elif kind == "reads_ahead":  # one chunk more read ahead than the slots allow
                 m.d.comb += v["a_start"].eq(~v["a_act"] & (v["inflight"] <= v["limit"]))
+            elif kind == "stuck":        # a frame's second chunk never taken (every AXI4
+                with m.If(v["c_chunk"] == 1):                     # rule still kept)
+                    m.d.comb += self.i.ready.eq(0)
             elif kind == "writes_ahead":  # a chunk's write is never marked as issued
                 m.d.sync += v["pend_wr"].eq(v["pend_wr"] + v["c_done"])
             return m
@@ -660,6 +722,10 @@ PROOFS = {p.name: p for p in [
     Proof("ddr_history", lambda: ddr_history_harness(), 2,
           "DdrHistory (m_axi, AXI4 master), small config, 4 x 2 frame: AXI4 master rules",
           cover_depth=40),
+    Proof("ddr_history_progress", lambda: ddr_history_progress_harness(), DDR_PROGRESS_DEPTH,
+          "DdrHistory, small config, nt 3, 64-bit bus, memory and consumer k-fair (k 2): an "
+          "input beat refused at most ddr_progress_bound = 11 cycles in a row, an output "
+          "beat waits at most k - 1", cover_depth=30),
     # (k-induction needs a depth past the bound: the wait counters start anywhere)
     Proof("framer_progress", lambda: framer_progress_harness(), framer_progress_bound(3, 2) + 4,
           "Framer, o.ready k-fair: an input beat refused at most k W H cycles in a row, an "
@@ -717,6 +783,8 @@ MUTANTS = {
         "small", _progress_mutant("registers_stuck")), "AR: arready low for"),
     "fifo_stuck": (lambda: fifo_progress_harness(_progress_mutant("fifo_stuck")),
                    "an entry stored, r_rdy low for"),
+    "ddr_stuck": (lambda: ddr_history_progress_harness(_ddr_mutant("stuck")),
+                  "ddr.i: a beat refused for"),
     "core_result_drop": (lambda: core_harness("ddr", _pipeline_mutant("drop")),
                          "m_axis: valid dropped"),
     "core_result_change": (lambda: core_harness("onchip", _pipeline_mutant("change")),
@@ -803,11 +871,11 @@ MUTANT_DEPTH = 8
 
 
 #: Mutants whose counterexample is longer: the DDR history's first write burst starts
-#: after its chunk's 16 read beats (step 27); the stuck framer fails once its bound
-#: has passed.
+#: after its chunk's 16 read beats (step 27); the stuck framer and DDR history fail once
+#: their bound has passed (the history's second chunk is due about step 11).
 MUTANT_DEPTHS = {"ddr_aw_drop": 17, "ddr_w_drop": 17, "ddr_wlast_early": 16,
                  "ddr_reads_ahead": 14, "ddr_writes_ahead": 19,
-                 "framer_stuck": framer_progress_bound(3, 2) + 8}
+                 "framer_stuck": framer_progress_bound(3, 2) + 8, "ddr_stuck": 26}
 
 
 def run_mutant(name: str) -> Result:

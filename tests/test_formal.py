@@ -9,8 +9,9 @@ through the core's wiring).  Each property is shown able to fail: a mutant that
 breaks it must give a BMC counterexample from reset naming that property.  The
 structural checks show which port outputs have no combinational path from which
 inputs (``valid`` never depends on ``ready``).  The progress proofs bound every wait
-of the Framer, the Registers and the stream FIFOs when the other side's ``ready`` is
-fair, and each has a mutant that stalls for good.  See ``formal/README.md``.
+of the Framer, the Registers, the stream FIFOs and the DDR history (its input's, with
+the memory's readies and responses fair too) when the other side's ``ready`` is fair,
+and each has a mutant that stalls for good.  See ``formal/README.md``.
 """
 
 from __future__ import annotations
@@ -49,7 +50,9 @@ def test_proof(name):
 
 @pytest.mark.parametrize("name", _params(["framer", "registers_small", "ddr_history",
                                           "core_ddr", "framer_progress",
-                                          "registers_progress", "fifo_progress"], CORE))
+                                          "registers_progress", "fifo_progress",
+                                          "ddr_history_progress"],
+                                         CORE | {"ddr_history_progress"}))
 def test_cover(name):
     """Every Cover reached from reset: a beat held through a stall then taken, a
     back-to-back transfer, two writes and two reads answered; for the DDR history a
@@ -60,8 +63,9 @@ def test_cover(name):
     assert r.status == "PASS", f"{name}: {r.status}\n{_tail(r.log)}"
 
 
-#: Mutants whose counterexample takes more than ~10 s to find (three write bursts).
-SLOW_MUTANTS = {"ddr_writes_ahead"}
+#: Mutants whose counterexample takes more than ~10 s to find (three write bursts; the
+#: DDR history's progress bound passed: about 2.5 min).
+SLOW_MUTANTS = {"ddr_writes_ahead", "ddr_stuck"}
 
 
 @pytest.mark.parametrize("name", _params(prove.MUTANTS,
