@@ -331,6 +331,16 @@ def test_unknown_build_is_one_line_error(capsys):
     assert err.count("\n") == 1 and "no build named nosuch" in err
 
 
+def test_ecp5_only_without_parts_is_one_line_error(capsys, tmp_path):
+    """``builds --ecp5-only`` routes only the parts named: without any, one line on
+    stderr, exit 2, nothing written."""
+    assert report.main(["builds", "--builds", "hd", "--ecp5-only",
+                        "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--ecp5-only needs --ecp5-parts" in err
+    assert not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("args,msg", [
     (["--mem-latency", "50,x"], "--mem-latency wants comma-separated integers"),
     (["--mem-latency", "-5"], "--mem-latency wants integers >= 0"),

@@ -96,7 +96,8 @@ def ecp5_crosscheck(text: str, *, cache: Path, parts=ECP5_PARTS, freq_mhz: float
             log(f"  ECP5 {short}: {rows[-1]['error']}")
             continue
         rows.append({"part": short} | r)
-        log(f"  ECP5 {short}: routed {r['fmax_mhz']} MHz ({r['seconds']:.0f} s"
+        clocks = ", ".join(f"{c} {f:.1f}" for c, f in r["fmax_mhz"].items()) or "no clock"
+        log(f"  ECP5 {short}: routed {clocks} MHz, target {freq_mhz:g} ({r['seconds']:.0f} s"
             f"{', cached' if r['cached'] else ''})")
     return {"rows": rows, "text": (
         "Yosys `synth_ecp5` and nextpnr-ecp5 (yowasp) place and route each part on its own, "
@@ -360,6 +361,22 @@ def _size(text: str) -> tuple[int, int]:
     return w, h
 
 
+def _print_build(n: str, e: dict) -> None:
+    """One line of a synthesised build's totals and timing evidence."""
+    t, z = e["timing"], e["xc7z045_percent"]
+    lv = t["levels"]
+    deep = sum(v for k, v in lv["histogram"].items() if int(k) >= 10)
+    print(f"build {n} {e['width']}x{e['height']}: LUT {e['lut']:,} "
+          f"({z['lut']:.1f}%), FF {e['ff']:,} ({z['ff']:.1f}%), DSP48E1 "
+          f"{e['dsp']} ({z['dsp']:.1f}%), RAMB36 {e['ramb36']:g} "
+          f"({z['ramb36']:.1f}%); DSP48E1 fully pipelined "
+          f"{t['dsp']['fully_pipelined']} of {t['dsp']['count']}; block RAM "
+          f"ports registered {t['bram']['fabric_reg'] + t['bram']['do_reg']} of "
+          f"{t['bram']['ports_used']}; LUT levels at most {lv['lut_max']} "
+          f"({lv['max']} with CARRY4), {deep / lv['endpoints']:.1%} of "
+          f"{lv['endpoints']:,} endpoints at 10 or more")
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m tauflow.tools.report", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -398,6 +415,9 @@ def main(argv=None) -> int:
     p.add_argument("--ecp5-parts", default="",
                    help="builds: parts (short names, comma-separated) of each build to place "
                         "and route on the ECP5 at the build's clock (default none)")
+    p.add_argument("--ecp5-only", action="store_true",
+                   help="builds: route only the --ecp5-parts (no Xilinx synthesis, no "
+                        "simulation)")
     p.add_argument("--no-ecp5", action="store_true",
                    help="skip the ECP5 place-and-route cross-check of ECP5_PARTS")
     p.add_argument("--reference", default="build/eval/flow.json",
@@ -451,27 +471,22 @@ def main(argv=None) -> int:
             from tauflow.model.forest import load_default
             forest = load_default(DEFAULT)
             rec = {}
+            parts = tuple(x for x in a.ecp5_parts.split(",") if x)
+            if a.ecp5_only and not parts:
+                raise ValueError("--ecp5-only needs --ecp5-parts")
             for n in names:
-                e = rec[n] = build_entry(DEFAULT, forest, n, out=out, route=a.synth,
-                                         sim=not a.no_sim, frames=a.frames,
-                                         timeout=a.timeout)
-                t, z = e["timing"], e["xc7z045_percent"]
-                lv = t["levels"]
-                deep = sum(v for k, v in lv["histogram"].items() if int(k) >= 10)
-                print(f"build {n} {e['width']}x{e['height']}: LUT {e['lut']:,} "
-                      f"({z['lut']:.1f}%), FF {e['ff']:,} ({z['ff']:.1f}%), DSP48E1 "
-                      f"{e['dsp']} ({z['dsp']:.1f}%), RAMB36 {e['ramb36']:g} "
-                      f"({z['ramb36']:.1f}%); DSP48E1 fully pipelined "
-                      f"{t['dsp']['fully_pipelined']} of {t['dsp']['count']}; block RAM "
-                      f"ports registered {t['bram']['fabric_reg'] + t['bram']['do_reg']} of "
-                      f"{t['bram']['ports_used']}; LUT levels at most {lv['lut_max']} "
-                      f"({lv['max']} with CARRY4), {deep / lv['endpoints']:.1%} of "
-                      f"{lv['endpoints']:,} endpoints at 10 or more")
-                parts = tuple(x for x in a.ecp5_parts.split(",") if x)
+                if a.ecp5_only:
+                    e = rec[n] = {"name": n}
+                else:
+                    e = rec[n] = build_entry(DEFAULT, forest, n, out=out, route=a.synth,
+                                             sim=not a.no_sim, frames=a.frames,
+                                             timeout=a.timeout)
+                    _print_build(n, e)
                 if parts:
                     b = BUILDS[n]
                     text = core_netlist(DEFAULT, forest, b, b.target.width, b.target.height,
                                         cache=out / "netlist")
+                    print(f"build {n}: ECP5 routes at {b.clock_mhz:g} MHz")
                     e["ecp5"] = ecp5_crosscheck(text, cache=out / "synth", parts=parts,
                                                 freq_mhz=b.clock_mhz, timeout=a.timeout)
             out.mkdir(parents=True, exist_ok=True)
