@@ -1,5 +1,6 @@
 """Soak (``make regress``): 1,000 frames through the Verilator-only testbench, clean and
-with malformed frames and memory errors mixed in.
+with malformed frames and memory errors mixed in; and 100 frames of 320 x 240 through
+the default build, malformed frames and memory errors mixed in.
 
 The small configuration in the fast build's form (folded spatial lanes, forest lanes,
 DDR frame store behind the testbench's AXI4 memory model), random stalls on every port
@@ -17,7 +18,10 @@ frames (a short line, stray pixels, a frame cut short by an early ``sof``, a mis
 beats, DECERR on write beats, drawn per beat: ``tauflow.sim.faults`` rules in the
 testbench's memory model).  Every result beat is the model's on the mended frames or
 INVALID; every frame whose window holds no malformed frame and no faulty word is the
-model's exactly; one result frame leaves per frame begun.
+model's exactly; one result frame leaves per frame begun.  The 320 x 240 soak does the
+same with the default configuration, the shipped forest and the default build (debug
+results), its events placed so that the stream is clean again for the last third (the
+window is ``nt`` = 15 frames: an event taints about 16).
 """
 
 from __future__ import annotations
@@ -26,8 +30,11 @@ import numpy as np
 import pytest
 
 from tauflow.model import data, sequences
+from tauflow.model.config import DEFAULT
+from tauflow.model.forest import load_default
 from tauflow.rtl.core import Core
 from tauflow.rtl.ddr_history import DdrHistory
+from tauflow.rtl.pipeline import BUILDS
 from tauflow.sim import runner
 from tauflow.sim.faults import Fault
 
@@ -110,12 +117,13 @@ REFUSAL_BOUND = 2000
 MALFORMED = ("short", "stray", "early", "tlast")
 
 
-def malform(frames: np.ndarray, k: int, rng) -> tuple[list, dict[int, str]]:
+def malform(frames: np.ndarray, k: int, rng, span=(20, None)) -> tuple[list, dict[int, str]]:
     """Line packets (``(pixels, sof)``) of ``frames`` with ``k`` frames, at seeded random
-    places past the first window, malformed one way each; ``{frame: kind}``."""
+    places in frames ``span`` (default past the first window, up to the last but one),
+    malformed one way each; ``{frame: kind}``."""
     n, h, w = frames.shape
     packets = [(f[y], y == 0) for f in frames for y in range(h)]
-    picks = rng.choice(np.arange(20, n - 1), k, replace=False)
+    picks = rng.choice(np.arange(span[0], span[1] or n - 1), k, replace=False)
     bad = {int(f): MALFORMED[int(rng.integers(len(MALFORMED)))] for f in picks}
     for fi in sorted(bad, reverse=True):
         j = fi * h + int(rng.integers(1, h - 2))           # a line inside the frame
@@ -133,40 +141,78 @@ def malform(frames: np.ndarray, k: int, rng) -> tuple[list, dict[int, str]]:
     return packets, bad
 
 
-def test_soak_malformed_frames_and_memory_errors():
-    cfg, forest = small_forest()
-    h, w, n = 32, 40, 1000
-    src = scene_stream(cfg, n, h, w, seed=2027)
-    rng = np.random.default_rng(2027)
-    packets, bad = malform(src, 12, rng)
+def soak_with_faults(cfg, forest, build, h: int, w: int, n: int, *, seed: int,
+                     malformed: int, faults, stall_seed: int, span=(20, None),
+                     exe_name: str):
+    """``n`` frames of :func:`scene_stream` with ``malformed`` frames (in frames ``span``)
+    and the memory ``faults`` (a function of the read and write beats per frame, and the
+    rng) through ``build``'s core, random stalls (seed ``stall_seed``) on every port;
+    every result checked (:func:`~helpers.check_tainted`).  Prints the figures; returns
+    ``(figures, cycles per pixel, the frames exact)``."""
+    src = scene_stream(cfg, n, h, w, seed=seed)
+    rng = np.random.default_rng(seed)
+    packets, bad = malform(src, malformed, rng, span)
     frames, errors = mend(packets, w, h)
     frames = np.array(frames)
     assert len(frames) == n and len(errors) >= len(bad)
-    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=SOAK_BUILD)
-    exe = runner.build_core_exe(dut, name="core-exe-small-quick-fast")
-    # About 8 error responses each way over the run, drawn per beat.
+    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
+    exe = runner.build_core_exe(dut, name=exe_name)
     bus = dut.signature.members["m_axi"].signature.data_width // 8
-    rd, wr = (b * h * w * n // bus for b in DdrHistory.bytes_per_pixel(cfg))
-    faults = [Fault("read", resp="slverr", p=8 / rd, seed=5),
-              Fault("write", resp="decerr", p=8 / wr, seed=6)]
-    res = runner.run_core_exe(exe, None, n * h * w, seed=13, run_name="soak-faults",
+    rd, wr = (b * h * w // bus for b in DdrHistory.bytes_per_pixel(cfg))
+    faults = faults(rd, wr, rng)
+    res = runner.run_core_exe(exe, None, n * h * w, seed=stall_seed, run_name=f"soak-{w}x{h}",
                               packets=packets, size=(w, h), faults=faults)
     fig = res.figures
     hits = fig["fault_hits"]
     assert {x["op"] for x in hits} == {"read", "write"}, hits
     assert {x["resp"] for x in hits} == {f.code for f in faults}
     want, _ = expected_results(cfg, forest, frames, True)
-    clean, lost = check_tainted(cfg, SOAK_BUILD, res, want, (h, w), bad, hits)
-    assert len(clean) > n // 2
-    print(f"\nsoak with faults: {n} frames of {w}x{h} ({len(bad)} malformed: "
+    clean, lost = check_tainted(cfg, build, res, want, (h, w), bad, hits)
+    per_px = fig["cycles"] / (n * h * w)
+    print(f"\nsoak with faults: {n} frames of {w}x{h}, build {build.name} ({len(bad)} malformed: "
           f"{sorted(bad.items())}; {len(errors)} framer errors), {len(hits)} memory errors "
           f"({sum(x['op'] == 'read' for x in hits)} read, "
-          f"{sum(x['op'] == 'write' for x in hits)} write); {len(clean)} frames exact, "
-          f"{n - len(clean)} with a malformed frame or faulty word in the window "
-          f"(compared: model or INVALID; {lost} results INVALID where the model's are "
-          f"valid); {fig['cycles']} cycles; longest input refusal {fig['in_wait_max']} "
-          f"cycles")
+          f"{sum(x['op'] == 'write' for x in hits)} write); {len(clean)} frames exact "
+          f"({len(clean) * h * w:,} beats), {n - len(clean)} with a malformed frame or "
+          f"faulty word in the window (compared: model or INVALID; {lost} results INVALID "
+          f"where the model's are valid); {fig['cycles']:,} cycles ({per_px:.2f} "
+          f"cycles/pixel); longest input refusal {fig['in_wait_max']:,} cycles")
+    return fig, per_px, clean
+
+
+def test_soak_malformed_frames_and_memory_errors():
+    cfg, forest = small_forest()
+    h, w, n = 32, 40, 1000
+
+    def faults(rd, wr, rng):      # about 8 error responses each way, drawn per beat
+        return [Fault("read", resp="slverr", p=8 / (rd * n), seed=5),
+                Fault("write", resp="decerr", p=8 / (wr * n), seed=6)]
+
+    fig, per_px, clean = soak_with_faults(cfg, forest, SOAK_BUILD, h, w, n, seed=2027,
+                                          malformed=12, faults=faults, stall_seed=13,
+                                          exe_name="core-exe-small-quick-fast")
+    assert len(clean) > n // 2
     # An early sof makes the framer pad the rest of that frame while the next waits: the
     # refusal bound grows by a frame's time (at the stream's measured cycles per pixel).
-    per_px = fig["cycles"] / (n * h * w)
     assert fig["in_wait_max"] <= REFUSAL_BOUND + 1.25 * per_px * h * w
+
+
+def test_soak_320x240():
+    """100 frames of 320 x 240, default build: 2 malformed frames in frames 20-39, one
+    SLVERR read beat and one DECERR write beat at seeded random beats of frames 20-44."""
+    cfg, forest = DEFAULT, load_default(DEFAULT)
+    h, w, n = 240, 320, 100
+    build = BUILDS["default"].replace(name="default-debug", debug=True)
+
+    def faults(rd, wr, rng):
+        return [Fault("read", resp="slverr", first=int(rng.integers(20 * rd, 45 * rd)),
+                      count=1),
+                Fault("write", resp="decerr", first=int(rng.integers(20 * wr, 45 * wr)),
+                      count=1)]
+
+    # (the Army test's executable: same core, same name)
+    _, _, clean = soak_with_faults(cfg, forest, build, h, w, n, seed=2028, malformed=2,
+                                   faults=faults, stall_seed=11, span=(20, 40),
+                                   exe_name="core-exe-default-320x240")
+    # (frames 14-19 before the first event, and from about 62 on after the last)
+    assert len(clean) > n // 4
