@@ -506,15 +506,16 @@ def ddr_progress_bound(d, k: int = FAIR) -> int:
     """Cycles a :class:`~tauflow.rtl.ddr_history.DdrHistory` ``d`` with two chunks in
     flight (``min(slots, chunks per frame)`` = 2) may refuse a waiting input beat in a
     row, the memory and the consumer ``k``-fair (every ready, and every response due,
-    at least once in ``k`` cycles): ``max(k - 1, 7 - P + k (L (nt - 1 + 1) + 1))``,
-    ``P`` pixels and ``L`` beats a chunk's burst.  The longest chain: chunk ``c``'s
+    at least once in ``k`` cycles): ``max(k - 1, 7 - P + k (L nt + 1))``, ``P`` pixels
+    and ``L`` beats a chunk's burst.  The longest chain: chunk ``c``'s
     reads wait for the write response of chunk ``c - 2``, whose write starts as its
     last pixel is taken, while chunk ``c - 1``'s ``P`` pixels are taken in ``P``
     cycles; then the write's AW and ``L`` W beats (``1 + L k`` cycles after its
     ``awvalid``), its response (``k``), the reads' start (3 cycles to ``arvalid``), the
     ``nt - 1`` bursts' AR and ``L (nt - 1)`` R beats (``L (nt - 1) k + 1``) and the read
-    data's register and count (2).  Tight: the cover reaches it (``formal/README.md``
-    records the sizes and ``k`` it was checked at)."""
+    data's register and count (2).  Proved and tight (the cover reaches it) at the
+    instance of :func:`ddr_history_progress_harness`; ``formal/README.md`` records
+    what else was tried."""
     if min(d._slots, d._width * d._height // d._burst) != 2:
         raise ValueError("the bound is derived for two chunks in flight")
     banks, beats = d._cfg.nt - 1, d._beats
@@ -522,7 +523,8 @@ def ddr_progress_bound(d, k: int = FAIR) -> int:
 
 
 #: Fairness of the memory and the consumer in the DDR history's progress proof (2: the
-#: proof's depth grows with the bound, about 4 k).
+#: bound, and with it the induction depth, grows by 4 cycles for each step of k; at 3
+#: the proof takes about four times as long).
 DDR_FAIR = 2
 #: k-induction depth of that proof (the bound plus 6: at the bound plus 3 the induction
 #: step finds unreachable states that wait longer).
