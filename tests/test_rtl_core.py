@@ -386,9 +386,10 @@ def test_core_verilator_testbench_faults(seed):
     frames, errors = mend(packets, w, h)
     frames = np.array(frames)
     n = len(frames)
-    exe = core_exe(cfg, forest, build, w, h, "core-exe-small-quick-ddr")
     dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
     bus = dut.signature.members["m_axi"].signature.data_width // 8
+    # (the executable from this core: a Core built and never elaborated would warn)
+    exe = runner.build_core_exe(dut, name="core-exe-small-quick-ddr")
     rd, wr = (b * h * w // bus for b in DdrHistory.bytes_per_pixel(cfg))
     beats = {"write": wr + wr // 2, "read": (cfg.nt + 4) * rd + rd // 2}
     faults = [Fault("write", resp="decerr", first=beats["write"], count=1),
