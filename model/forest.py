@@ -13,9 +13,10 @@ Forest file (``.npz``, ``format = "tauflow-forest"``, ``version = 1``)
 The same trees serve both channels (the vertical channel's features are the horizontal
 ones of the transposed image).  ``Forest.predict`` walks the trees level by level exactly
 as scikit-learn does (float32 features), so it reproduces ``RandomForestRegressor``.
-:class:`CompiledTrees` makes the same walk with scikit-learn's compiled tree code (the
-streaming models' path, :func:`Forest.predict_fast`); ``Forest.predict`` stays as the
-reference it is tested against.
+:class:`CompiledTrees` makes the same walk in compiled code on pre-order copies of the
+trees (the streaming models' path, :func:`Forest.predict_fast`), :class:`SklearnTrees`
+with scikit-learn's (the previous stream's); ``Forest.predict`` stays as the reference
+both are tested against.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ import numpy as np
 
 from .config import Config
 
-__all__ = ["Forest", "ForestError", "CompiledTrees", "FORMAT", "VERSION", "check_trees",
+__all__ = ["Forest", "ForestError", "CompiledTrees", "SklearnTrees", "FORMAT", "VERSION", "check_trees",
            "default_forest_path", "load_default"]
 
 FORMAT = "tauflow-forest"
@@ -41,15 +42,20 @@ class ForestError(ValueError):
 
 
 class CompiledTrees:
-    """The trees as scikit-learn ``Tree`` objects, walked by its compiled code.
+    """The trees in flat pre-order arrays, walked by compiled code
+    (:func:`~tauflow.model.kernels.forest_walk`, :func:`~tauflow.model.kernels.forest_sum`).
 
     ``feature`` (-1 at a leaf), ``threshold`` (float64), ``left``, ``right``: ``(T, N)``
-    node arrays in the forest file's layout; ``n_nodes`` per tree.  :meth:`apply` goes
-    left when ``float32(x[feature]) <= threshold`` (the comparison scikit-learn and
-    :meth:`Forest.leaf_index` make; a NaN feature goes right in both), so it returns
-    :meth:`Forest.leaf_index`'s node indices.  Integer feature codes and thresholds
-    below ``2**24`` in magnitude (the fixed-point model's 24-bit words) are exact in
-    float32 and float64, so the same walk serves :class:`~tauflow.model.nodemem.QuantForest`.
+    node arrays in the forest file's layout; ``n_nodes`` per tree.  Each tree is
+    renumbered in pre-order (a split's left child is the next node, so the walk loads one
+    child index), and its thresholds become float32: the largest float32 not above the
+    float64 threshold, so that for every float32 feature ``x <= t32`` exactly when
+    ``x <= threshold``.  The walk goes left when ``float32(x[feature]) <= threshold``
+    (the comparison scikit-learn and :meth:`Forest.leaf_index` make; a NaN feature goes
+    right in all three), so :meth:`apply` returns :meth:`Forest.leaf_index`'s node
+    indices (mapped back from pre-order).  Integer feature codes and thresholds below
+    ``2**24`` in magnitude (the fixed-point model's 24-bit words) are exact in float32
+    and float64, so the same walk serves :class:`~tauflow.model.nodemem.QuantForest`.
     """
 
     @classmethod
@@ -59,6 +65,79 @@ class CompiledTrees:
         c = trees.__dict__.get("_compiled")
         if c is None:
             c = trees.__dict__["_compiled"] = cls(
+                trees.feature, trees.threshold, trees.left, trees.right, trees.n_nodes,
+                trees.config.n_inputs)
+        return c
+
+    def __init__(self, feature, threshold, left, right, n_nodes, n_features: int):
+        T = len(n_nodes)
+        self.size = size = int(max(n_nodes)) if T else 1
+        self.n_features = int(n_features)
+        #: ``order[t, k]``: the node index of tree ``t``'s ``k``-th node in pre-order
+        self.order = np.zeros((T, size), dtype=np.int64)
+        feat = np.full((T, size), -1, dtype=np.int32)
+        thr = np.zeros((T, size), dtype=np.float32)
+        nxt = np.zeros((T, size), dtype=np.int32)       # right child's pre-order position
+        for t in range(T):
+            order = _pre_order(feature[t], left[t], right[t], int(n_nodes[t]))
+            pos = np.zeros(size, dtype=np.int64)
+            pos[order] = np.arange(len(order))
+            n = len(order)
+            self.order[t, :n] = order
+            split = np.asarray(feature[t])[order] >= 0
+            feat[t, :n] = np.where(split, np.asarray(feature[t])[order], -1)
+            thr[t, :n] = np.where(split, _f32_floor(np.asarray(threshold[t], np.float64)[order]),
+                                  0)
+            nxt[t, :n] = np.where(split, pos[np.where(split, np.asarray(right[t])[order], 0)], 0)
+        self.feat, self.thr, self.right = feat.ravel(), thr.ravel(), nxt.ravel()
+        self._values = (None, None)
+
+    def _x(self, x: np.ndarray) -> np.ndarray:
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        if x.ndim != 2 or x.shape[1] < self.n_features:
+            raise ValueError(f"features: expected (n, {self.n_features}), got {x.shape}")
+        return x
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """``(T, n)`` leaf node of each tree for the rows of ``x`` ``(n, features)``."""
+        from .kernels import forest_walk
+
+        x = self._x(x)
+        node = np.zeros((len(self.order), x.shape[0]), dtype=np.int64)
+        if x.shape[0]:
+            forest_walk(x, self.feat, self.thr, self.right, self.size, node)
+        return np.take_along_axis(self.order, node, axis=1)
+
+    def leaf_sum(self, x: np.ndarray, value: np.ndarray) -> np.ndarray:
+        """``(n,)`` sum over the trees, in tree order, of ``value[t, leaf]`` (``value``
+        ``(T, N)``: float64 leaf values or integer leaf codes; the sum has its dtype) at
+        the leaf each tree reaches for the rows of ``x``: :meth:`apply` followed by the
+        gather and ``sum(axis=0)``, bit for bit (NumPy adds the rows of a ``(T, n)``
+        array in order), without the ``(T, n)`` arrays."""
+        from .kernels import forest_sum
+
+        key, flat = self._values
+        if key is not value:                   # one tuple: safe for two threads at once
+            flat = np.take_along_axis(value, self.order, axis=1).ravel()
+            self._values = (value, flat)
+        x = self._x(x)
+        out = np.zeros(x.shape[0], dtype=value.dtype)
+        if x.shape[0]:
+            forest_sum(x, self.feat, self.thr, self.right, self.size, flat, out)
+        return out
+
+
+class SklearnTrees:
+    """The trees as scikit-learn ``Tree`` objects, walked by its compiled code: the walk
+    the streaming models used before :class:`CompiledTrees` (the previous stream,
+    ``Stream(fast=False)``, and the benchmark's baseline keep it), and a third walk the
+    tests hold the other two to.  :meth:`apply` as :meth:`CompiledTrees.apply`."""
+
+    @classmethod
+    def of(cls, trees) -> "SklearnTrees":
+        c = trees.__dict__.get("_sklearn")
+        if c is None:
+            c = trees.__dict__["_sklearn"] = cls(
                 trees.feature, trees.threshold, trees.left, trees.right, trees.n_nodes,
                 trees.config.n_inputs)
         return c
@@ -82,11 +161,33 @@ class CompiledTrees:
             self.trees.append(tree)
 
     def apply(self, x: np.ndarray) -> np.ndarray:
-        """``(T, n)`` leaf node of each tree for the rows of ``x`` ``(n, features)``."""
         x = np.asarray(x, dtype=np.float32)
         if not x.shape[0]:
             return np.zeros((len(self.trees), 0), dtype=np.int64)
         return np.stack([t.apply(x) for t in self.trees])
+
+
+def _pre_order(feature, left, right, n: int) -> np.ndarray:
+    """The node indices of one tree (``n`` nodes, root 0) in pre-order: each split, then
+    its left subtree, then its right."""
+    out, stack = [], [0]
+    while stack and len(out) <= n:
+        i = stack.pop()
+        out.append(i)
+        if feature[i] >= 0:
+            stack.append(int(right[i]))
+            stack.append(int(left[i]))
+    if len(out) != n or len(set(out)) != n:
+        raise ForestError(f"a tree's {n} nodes are not one tree from node 0")
+    return np.asarray(out, dtype=np.int64)
+
+
+def _f32_floor(t: np.ndarray) -> np.ndarray:
+    """The largest float32 not above each float64 ``t`` (for a float32 ``x``, ``x <= t``
+    exactly when ``x <=`` this)."""
+    with np.errstate(over="ignore"):
+        f = t.astype(np.float32)
+    return np.where(f.astype(np.float64) > t, np.nextafter(f, np.float32(-np.inf)), f)
 
 
 @dataclass
@@ -145,13 +246,13 @@ class Forest:
         return self.tree_values(x).mean(axis=0)
 
     def compiled(self) -> CompiledTrees:
-        """The trees for scikit-learn's compiled walk (built once per forest)."""
+        """The trees for the compiled walk (:class:`CompiledTrees`; built once per forest)."""
         return CompiledTrees.of(self)
 
     def predict_fast(self, x: np.ndarray) -> np.ndarray:
-        """:meth:`predict`, bit for bit, by the compiled walk (about 8x faster)."""
-        node = self.compiled().apply(x)
-        return self.value[np.arange(self.n_trees)[:, None], node].mean(axis=0)
+        """:meth:`predict`, bit for bit, by the compiled walk: the
+        leaves summed in tree order, then divided by the tree count, as ``mean(axis=0)``."""
+        return self.compiled().leaf_sum(x, self.value) / self.n_trees
 
     # --- conversion and files ------------------------------------------------------
     @classmethod

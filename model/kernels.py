@@ -15,6 +15,12 @@ in :mod:`~tauflow.model.stream` computes, operation for operation, in the same o
   ``log2`` of :func:`~tauflow.model.fixedpoint.log2_fixed` (leading one by ``frexp``,
   the mantissa bits truncated, one table), saturated to the feature word.
 
+* the forest walk (:func:`forest_walk`, :func:`forest_sum`): the comparisons of
+  :meth:`~tauflow.model.forest.Forest.leaf_index` on the trees of
+  :class:`~tauflow.model.forest.CompiledTrees`, the leaves summed tree after tree (the
+  order NumPy's ``sum(axis=0)`` over the ``(T, n)`` leaves adds them in, so the mean and
+  the integer sum are bit-identical to the gathered form).
+
 Formats, shifts and the table come in as arguments (from ``cfg.fx``); nothing here
 knows a width.  ``tests/test_model_stream.py`` holds the kernels to the NumPy form.
 """
@@ -26,7 +32,11 @@ import math
 import numpy as np
 from numba import njit
 
-__all__ = ["energy_features_float", "energy_features_fixed", "round_sat_checked", "log2_array"]
+__all__ = ["energy_features_float", "energy_features_fixed", "round_sat_checked", "log2_array",
+           "forest_walk", "forest_sum"]
+
+#: pixels per tile of the feature-major to pixel-major copy of the forest inputs
+_TILE = 32
 
 _OPTS = dict(nogil=True, cache=True, boundscheck=False, fastmath=False, error_model="numpy")
 
@@ -143,15 +153,20 @@ def energy_features_float(p, nr, n2, c, raw, opponent, raw_scale, x, total, en, 
             for j in range(n2):
                 lt[j] = max(t[j], tiny)
             log2_array(lt, lt, ex, mt)
-            for j in range(n2):
+        # pixel-major forest inputs from feature-major logs, _TILE pixels at a time (the
+        # tile's rows of x stay in the first-level cache while each feature is written)
+        for j0 in range(0, n2, _TILE):
+            j1 = min(j0 + _TILE, n2)
+            if not raw:
                 for f in range(nf):
-                    x[q0 + j, f] = lg[f, j] - lt[j]
-        if opponent:
-            for j in range(n2):
+                    for j in range(j0, j1):
+                        x[q0 + j, f] = lg[f, j] - lt[j]
+            if opponent:
                 for k in range(c):
                     for s in range(n):
-                        x[q0 + j, nf + k * n + s] = (lg[(c + 1 + k) * n + s, j]
-                                                     - lg[(c - 1 - k) * n + s, j])
+                        a, b = (c + 1 + k) * n + s, (c - 1 - k) * n + s
+                        for j in range(j0, j1):
+                            x[q0 + j, nf + k * n + s] = lg[a, j] - lg[b, j]
 
 
 @njit(**_OPTS)
@@ -241,3 +256,41 @@ def round_sat_checked(v, half, scale, lo, hi):
                     return False
                 v[a, b, k] = _round_sat(w, half, scale, lo, hi)
     return True
+
+
+@njit(**_OPTS)
+def _leaf(x, j, feat, thr, right, b):
+    """Pre-order position (from ``b``, the tree's first node) of the leaf row ``j`` of
+    ``x`` reaches: left (the next node) when ``x[j, feat] <= thr``, else ``right``."""
+    i = b
+    f = feat[i]
+    while f >= 0:
+        if x[j, f] <= thr[i]:
+            i += 1
+        else:
+            i = b + right[i]
+        f = feat[i]
+    return i
+
+
+@njit(**_OPTS)
+def forest_walk(x, feat, thr, right, size, node):
+    """``node[t, j]``: the pre-order position of the leaf tree ``t`` reaches for row ``j``
+    of ``x`` (float32, C order).  Trees of ``size`` nodes each, flat: ``feat`` (-1 at a
+    leaf), ``thr`` (float32), ``right`` (the right child's position in its tree).  Tree
+    after tree over all rows (neighbouring pixels take the same branches, which the
+    branch predictor learns)."""
+    for t in range(node.shape[0]):
+        b = t * size
+        for j in range(x.shape[0]):
+            node[t, j] = _leaf(x, j, feat, thr, right, b) - b
+
+
+@njit(**_OPTS)
+def forest_sum(x, feat, thr, right, size, value, out):
+    """``out[j] += value[leaf]`` over the trees in order (``value`` flat, in the trees'
+    pre-order): :func:`forest_walk`'s leaves summed as they are reached."""
+    for t in range(feat.shape[0] // size):
+        b = t * size
+        for j in range(x.shape[0]):
+            out[j] += value[_leaf(x, j, feat, thr, right, b)]

@@ -161,7 +161,7 @@ class QuantForest:
         return self.leaf[t, node], depth
 
     def compiled(self):
-        """The trees for scikit-learn's compiled walk
+        """The trees for the compiled walk
         (:class:`~tauflow.model.forest.CompiledTrees`; built once)."""
         from .forest import CompiledTrees
         return CompiledTrees.of(self)

@@ -15,8 +15,9 @@ stream needs and does each input frame's work once:
   (``P_rr, P_ri, P_ir, P_ii`` give both signs of ``fT``), ``fT = 0`` without its zero
   imaginary part;
 * features and the forest walk per block of rows, on ``jobs`` threads (BLAS, NumPy's
-  large-array loops and scikit-learn's tree walk release the GIL), the forest by
-  scikit-learn's compiled tree code (:class:`~tauflow.model.forest.CompiledTrees`);
+  large-array loops and the compiled kernels release the GIL), the forest by the
+  compiled walk of :class:`~tauflow.model.forest.CompiledTrees` (``fast``; its leaves
+  summed as they are reached) or scikit-learn's (:class:`~tauflow.model.forest.SklearnTrees`);
 * (``fast``, the default) each block's energies, features and the fixed model's
   roundings in one compiled pass per pixel (:mod:`~tauflow.model.kernels`); for the
   float model also the spatial filters *before* the temporal one (they are linear, act
@@ -53,6 +54,7 @@ import numpy as np
 
 from .config import Config, Fmt
 from .fixedpoint import log2_table, saturate, shift_add
+from .forest import SklearnTrees
 
 __all__ = ["Stream", "band_matrix", "filter_last", "filter_first", "log2_fixed_f64",
            "BLOCK"]
@@ -344,7 +346,8 @@ class _Engine:
         if self.fixed and cfg.fx.feature.width > 25:
             raise ValueError("feature words beyond 25 bits are not exact in float32")
         if model.method == "forest":   # built here, not by two threads at once
-            (model.qforest if self.fixed else model.forest).compiled()
+            trees = model.qforest if self.fixed else model.forest
+            trees.compiled() if fast else SklearnTrees.of(trees)
         # Window taps, rows = the S real signals, columns = window index (oldest first).
         self.wwin = np.ascontiguousarray(np.vstack([wre, wim[1:]]), dtype=np.float64)
         # --- DoG: vertical g1, g2 then horizontal --------------------------------------
@@ -548,13 +551,18 @@ class _Engine:
         m = self.model
         if self.fixed:
             qf = m.qforest
-            node = qf.compiled().apply(x)
-            leaves = qf.leaf[np.arange(qf.n_trees)[:, None], node]
-            return saturate(shift_add(leaves.sum(axis=0), m._terms), self.cfg.fx.flow)
+            if self.fast:
+                total = qf.compiled().leaf_sum(x, qf.leaf)
+            else:
+                node = SklearnTrees.of(qf).apply(x)
+                total = qf.leaf[np.arange(qf.n_trees)[:, None], node].sum(axis=0)
+            return saturate(shift_add(total, m._terms), self.cfg.fx.flow)
         if m.method == "voting":
             return m.vote(e.T)
         f = m.forest
-        node = f.compiled().apply(x)
+        if self.fast:
+            return f.predict_fast(x)
+        node = SklearnTrees.of(f).apply(x)
         return f.value[np.arange(f.n_trees)[:, None], node].mean(axis=0)
 
     def crossed_block(self, ch: "_Channel", other: "_Channel", j: int) -> None:

@@ -8,7 +8,7 @@ import pytest
 from tauflow.model import data, energy, fixed, sequences
 from tauflow.model.config import DEFAULT, small_config
 from tauflow.model.fixedpoint import log2_fixed
-from tauflow.model.forest import Forest, load_default
+from tauflow.model.forest import Forest, ForestError, SklearnTrees, load_default
 from tauflow.model.nodemem import QuantForest
 from tauflow.model.pipeline import FloatModel
 from tauflow.model.stream import (_integral, band_matrix, filter_first, filter_last,
@@ -126,12 +126,70 @@ def test_compiled_trees_walk_as_the_numpy_walk():
     x[np.arange(300), forest.feature[t[pick], n[pick]]] = forest.threshold[t[pick], n[pick]]
     x[300:310, :5] = np.nan
     assert np.array_equal(forest.compiled().apply(x), forest.leaf_index(x))
+    assert np.array_equal(SklearnTrees.of(forest).apply(x), forest.leaf_index(x))
     assert np.array_equal(forest.predict_fast(x), forest.predict(x))
     assert np.array_equal(forest.compiled().apply(np.asfortranarray(x)), forest.leaf_index(x))
+    # features at the float32s either side of a threshold (the walk's float32 thresholds)
+    pick = rng.integers(len(t), size=300)
+    thr32 = forest.threshold[t[pick], n[pick]].astype(np.float32)
+    for near in (thr32, np.nextafter(thr32, np.float32(np.inf)),
+                 np.nextafter(thr32, np.float32(-np.inf))):
+        y = x[1000:1300].copy()
+        y[np.arange(300), forest.feature[t[pick], n[pick]]] = near
+        assert np.array_equal(forest.compiled().apply(y), forest.leaf_index(y))
     qf = QuantForest.from_forest(forest, DEFAULT)
     codes = rng.integers(-2**23, 2**23, (2000, DEFAULT.n_inputs))
     codes[:200, :] = rng.integers(-2000, 100, (200, DEFAULT.n_inputs))
     assert np.array_equal(qf.leaves_fast(codes), qf.traverse(codes)[0])
+    # the leaves summed in the walk: the gathered (T, n) leaves' sum, bit for bit
+    node = forest.leaf_index(x)
+    gathered = forest.value[np.arange(forest.n_trees)[:, None], node]
+    summed = forest.compiled().leaf_sum(x, forest.value)
+    assert summed.dtype == np.float64 and np.array_equal(summed, gathered.sum(axis=0))
+    codes_sum = qf.compiled().leaf_sum(codes, qf.leaf)
+    assert codes_sum.dtype == qf.leaf.dtype
+    assert np.array_equal(codes_sum, qf.traverse(codes)[0].sum(axis=0))
+    assert forest.compiled().leaf_sum(x[:0], forest.value).shape == (0,)
+    assert SklearnTrees.of(qf).apply(codes).shape == (qf.n_trees, len(codes))
+
+
+def test_compiled_trees_renumber_any_node_order():
+    """A tree stored breadth first (as scikit-learn's best-first builder numbers nodes:
+    parents before children, not pre-order) walks to the same leaves; a 'tree' whose
+    children loop back is refused."""
+    forest = load_default(DEFAULT)
+    rng = np.random.default_rng(4)
+    T, n = 3, int(forest.n_nodes[0])
+    inv, k = [0], 0                                          # old index at each new one
+    while k < len(inv):
+        i = inv[k]
+        if forest.feature[0, i] >= 0:
+            inv += [int(forest.right[0, i]), int(forest.left[0, i])]
+        k += 1
+    inv = np.asarray(inv)
+    perm = np.argsort(inv)                                   # new index of each node
+    assert len(inv) == n and not np.array_equal(inv, np.arange(n))
+    f, lft, rgt = (np.full((T, n), -1, np.int16) for _ in range(3))
+    thr, val = np.zeros((T, n)), np.zeros((T, n))
+    for k in range(T):
+        old = inv
+        f[k] = forest.feature[0, old]
+        split = f[k] >= 0
+        lft[k] = np.where(split, perm[np.maximum(forest.left[0, old], 0)], -1)
+        rgt[k] = np.where(split, perm[np.maximum(forest.right[0, old], 0)], -1)
+        thr[k], val[k] = forest.threshold[0, old], forest.value[0, old] + k
+    shuffled = Forest(f, thr, lft, rgt, val, np.full(T, n, np.int32), forest.config, {})
+    x = rng.normal(-5, 3, (2000, DEFAULT.n_inputs)).astype(np.float32)
+    assert np.array_equal(shuffled.compiled().apply(x), shuffled.leaf_index(x))
+    assert np.array_equal(shuffled.compiled().apply(x)[0], perm[forest.leaf_index(x)[0]])
+    assert np.array_equal(shuffled.predict_fast(x), shuffled.predict(x))
+    want = forest.value[0][forest.leaf_index(x)[0]]
+    assert np.array_equal(shuffled.tree_values(x)[0], want)
+    looped = Forest(f[:1].copy(), thr[:1], lft[:1].copy(), rgt[:1].copy(), val[:1],
+                    np.array([n], np.int32), forest.config, {})
+    looped.left[0, 0] = 0
+    with pytest.raises(ForestError, match="not one tree"):
+        looped.compiled()
 
 
 # --- the stream against the direct form ------------------------------------------------
