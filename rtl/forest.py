@@ -13,7 +13,7 @@ from tauflow.model.nodemem import QuantForest, node_word_bits
 
 from .arith import round_shift, saturate, sum_shape
 from .layouts import flow_layout, forest_in_layout, framed, shape_of
-from .tree_engine import TreeEngine, node_depth
+from .tree_engine import TreeEngine, node_depth, walk_cycles
 
 __all__ = ["Forest", "forest_worst_case", "shift_add"]
 
@@ -40,9 +40,10 @@ def _adder_tree(values):
 
 def forest_worst_case(max_depth: int, walkers: int = 1, lanes: int = 1):
     """Steady-state cycles per pixel and latency when every walk is ``max_depth`` deep:
-    ``((T + 1) / lanes, T + 2)`` with ``T = 4 (max_depth + 1)`` (one walker) or ``2
-    (max_depth + 1)`` (two).  The latency bounds every pixel's (no output stall)."""
-    t = 2 * (max_depth + 1) * (2 if walkers == 1 else 1)
+    ``((T + 1) / lanes, T + 2)`` with ``T = 2 walk_cycles(max_depth)`` (one walker) or
+    ``walk_cycles(max_depth)`` (two; :func:`~tauflow.rtl.tree_engine.walk_cycles`).  The
+    latency bounds every pixel's (no output stall)."""
+    t = walk_cycles(max_depth) * (2 if walkers == 1 else 1)
     return (t + 1) / lanes, t + 2
 
 
@@ -72,14 +73,15 @@ class Forest(wiring.Component):
     forest, pixels from it on use the new one, in every lane.
 
     Timing (cycles; ``dx``, ``dy``: the most split nodes any tree visits for the pixel's
-    x, y features; a lane walks ``T = 2 (dx + 1) + 2 (dy + 1)`` cycles with one walker,
-    ``2 (max(dx, dy) + 1)`` with two): with one lane a pixel is accepted when the stage
+    x, y features; a lane walks ``T = (2 dx + 3) + (2 dy + 3)`` cycles with one walker,
+    ``2 max(dx, dy) + 3`` with two: :func:`~tauflow.rtl.tree_engine.walk_cycles`): with
+    one lane a pixel is accepted when the stage
     is idle, the next one ``T + 1`` cycles later, and its output is valid ``T + 2`` cycles
     after the input transfer when ``o`` does not stall; the tests' ``forest_cycles``
     (``tests/helpers.py``) gives the exact schedule for any number of lanes.  Worst
     case (``dx = dy = max_depth``): ``(T + 1) / lanes`` cycles per pixel, latency
     ``T + 2`` (:func:`forest_worst_case`): for the default depth 11, one walker and
-    one lane 49 and 50, two walkers 25 and 26, two walkers and three lanes 8.33 and 26.
+    one lane 51 and 52, two walkers 26 and 27, two walkers and three lanes 8.67 and 27.
 
     Parameters
     ----------
@@ -130,7 +132,7 @@ class Forest(wiring.Component):
         tree: more than ``cfg.max_depth`` splits on a path, e.g. a child address loop
         or one pointing past the tree); that tree's leaf value was taken as 0
         (:class:`~tauflow.rtl.tree_engine.TreeEngine`).  The stream goes on, one output
-        beat per input beat, each walk at most ``2 (cfg.max_depth + 1)`` cycles.
+        beat per input beat, each walk at most ``walk_cycles(cfg.max_depth)`` cycles.
     """
 
     def __init__(self, cfg: Config, qforest: QuantForest, *, walkers: int = 1,

@@ -12,7 +12,7 @@ from tauflow.model.nodemem import memory_depth, node_word_bits
 
 from .layouts import features_layout, node_layout, shape_of
 
-__all__ = ["TreeEngine", "node_depth"]
+__all__ = ["TreeEngine", "node_depth", "walk_cycles"]
 
 
 def node_depth(cfg: Config) -> int:
@@ -20,9 +20,16 @@ def node_depth(cfg: Config) -> int:
     return memory_depth(cfg)
 
 
+def walk_cycles(depth):
+    """Cycles of a walk that visits ``depth`` split nodes and a leaf: ``2 depth + 3``
+    (the root's fetch and read register, then two cycles a level)."""
+    return 2 * depth + 3
+
+
 class TreeEngine(wiring.Component):
     """Walks one tree for one feature vector, two cycles per level; with ``walkers=n``
-    ``n`` walks at once, two on each copy of the node memory.
+    ``n`` walks at once, two on each copy of the node memory.  Every read of the node
+    memory is registered before it is used (the block RAM's output register).
 
     The node memory holds ``banks`` (1 or 2) banks of ``node_depth(cfg)`` words of
     ``node_word_bits(cfg)`` (the :mod:`tauflow.model.nodemem` format); the bank is the
@@ -31,19 +38,23 @@ class TreeEngine(wiring.Component):
     starts: with two banks, a new tree is written into one bank while walks read the
     other.  The memory is held in :meth:`copies_for` ``(walkers) = ceil(walkers / 2)``
     identical copies; each copy has one synchronous read port per walker it serves
-    (walkers ``2c`` and ``2c + 1`` on copy ``c``; latency 1 cycle) and one write port,
-    and the write port writes every copy.
+    (walkers ``2c`` and ``2c + 1`` on copy ``c``; latency 1 cycle), its data registered
+    (``node_q``, which nothing but the port feeds: the block RAM's ``DO_REG``), and one
+    write port, and the write port writes every copy.
 
-    A level is a fetch cycle (the node address on the read port) and a compare cycle
-    (``features[node.feature] <= node.threshold``, signed, picks the child address: the
-    next word, or ``node.right``; a leaf ends the walk).  A walk that visits ``d`` split nodes and a leaf therefore takes
-    exactly ``2 * (d + 1)`` cycles: with ``start[w]`` high in cycle 0, ``busy[w]`` is
-    high in cycles 1 .. 2d+1 and ``leaf[w]`` holds the leaf value from cycle ``2 * (d +
-    1)`` on (``busy[w]`` low).
+    The root's address goes to the read port with ``start`` (cycle 0); its word is in
+    the register in cycle 2, the first compare cycle.  A compare cycle compares
+    ``features[node.feature] <= node.threshold`` (signed) and puts the child's address
+    (the next word, or ``node.right``) on the read port in the same cycle, so the child
+    is compared two cycles later; a leaf ends the walk.  A walk that visits ``d`` split
+    nodes and a leaf therefore takes exactly :func:`walk_cycles` ``(d) = 2d + 3``
+    cycles: with ``start[w]`` high in cycle 0, ``busy[w]`` is high in cycles 1 ..
+    2d+2 and ``leaf[w]`` holds the leaf value from cycle ``2d + 3`` on (``busy[w]``
+    low).
 
     Level bound: a walk whose ``cfg.max_depth + 1``-th compare finds a split node (no
     valid tree is that deep; a corrupt one loaded at run time can loop) ends there, in
-    ``2 * (cfg.max_depth + 1)`` cycles like the deepest valid walk, with leaf value 0,
+    ``walk_cycles(cfg.max_depth)`` cycles like the deepest valid walk, with leaf value 0,
     and sets the sticky :attr:`overrun`.  Child addresses are taken modulo
     ``node_depth(cfg)`` (their low ``ceil_log2(node_depth(cfg))`` bits) inside the walk's
     bank, so a walk never reads past its bank.  A feature index that is neither a leaf
@@ -53,10 +64,12 @@ class TreeEngine(wiring.Component):
     On a copy serving two walkers the write port shares its address with the second
     walker's read port, so the copy maps to one true dual-port block RAM (one read-only
     port, one read/write port).  The shared port writes in any cycle that walker does not
-    fetch; a write that arrives in one of its fetch cycles is performed in the next cycle
-    (never a fetch cycle: fetches are never back to back while ``start`` comes only when
-    the walker is not busy), from the same ``wr_*`` inputs, which must therefore hold for
-    that cycle too.  Writes never delay or disturb a walk.
+    fetch (a fetch: ``start``, or a compare cycle that goes on to a child); a write that
+    arrives in one of its fetch cycles is performed in the next cycle (never a fetch
+    cycle: a fetch is followed by a cycle that waits for the read register, and
+    ``start`` comes only when the walker is not busy, after a compare that found a
+    leaf), from the same ``wr_*`` inputs, which must therefore hold for that cycle too.
+    Writes never delay or disturb a walk.
 
     Parameters
     ----------
@@ -165,20 +178,28 @@ class TreeEngine(wiring.Component):
                 # addr: this walk's bank (MSB) and node; level: compares done.
                 addr = Signal(range(self._banks * self._depth), name=f"addr_{w}")
                 level = Signal(range(cfg.max_depth + 1), name=f"level_{w}")
-                compare = Signal(name=f"compare_{w}")      # rd.data holds this level's node
-                node = node_layout(cfg)(rd.data)
+                compare = Signal(name=f"compare_{w}")      # node_q holds this level's node
+                # The read data registered, fed by the port alone (DO_REG): loaded every
+                # cycle, compared in the cycle after the one the port's data is for.
+                node_q = Signal(unsigned(node_word_bits(cfg)), name=f"node_q_{w}")
+                m.d.sync += node_q.eq(rd.data)
+                node = node_layout(cfg)(node_q)
                 # One case per feature (a parallel multiplexer, mapped to LUT6 and
                 # MUXF7/F8 trees), not a shift of the whole vector by index * width.
                 pick = Array(features[f] for f in range(cfg.n_inputs))[node.feature]
                 go_left = pick <= node.threshold
                 # Preorder: the left child is the next word (modulo the bank).
                 child = Mux(go_left, addr[:abits] + 1, node.right)[:abits]
+                child_addr = Cat(child, addr[abits:]) if two else child
                 root = Cat(Const(0, abits), self.bank[w]) if two else 0
-                raddr = Mux(start, root, addr)
                 cut = Signal(name=f"cut_{w}")
                 cut_any.append(cut)
+                descend = Signal(name=f"descend_{w}")     # a compare that goes on
+                m.d.comb += descend.eq(compare & (node.feature != leaf_id)
+                                       & (level != cfg.max_depth))
+                raddr = Mux(start, root, child_addr)
                 with m.If(start):
-                    m.d.sync += [busy.eq(1), compare.eq(1), addr.eq(root), level.eq(0)]
+                    m.d.sync += [busy.eq(1), compare.eq(0), addr.eq(root), level.eq(0)]
                 with m.Elif(compare):
                     m.d.sync += compare.eq(0)
                     with m.If(node.feature == leaf_id):
@@ -187,13 +208,12 @@ class TreeEngine(wiring.Component):
                         m.d.comb += cut.eq(1)
                         m.d.sync += [self.leaf[w].eq(0), busy.eq(0)]
                     with m.Else():
-                        m.d.sync += [addr.eq(Cat(child, addr[abits:]) if two else child),
-                                     level.eq(level + 1)]
+                        m.d.sync += [addr.eq(child_addr), level.eq(level + 1)]
                 with m.Elif(busy):
                     m.d.sync += compare.eq(1)
                 if w % 2 == 1:
                     # The read/write port: a write waits out this walker's fetch cycle.
-                    fetch = start | (busy & ~compare)
+                    fetch = start | descend
                     pend = Signal(name=f"wr_pend_{c}")
                     m.d.sync += pend.eq(self.wr_en & fetch)
                     m.d.comb += [rd.addr.eq(Mux(fetch, raddr, waddr)),

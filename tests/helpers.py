@@ -185,13 +185,13 @@ def small_set():
 
 
 def _walk_cycles(depth_x, depth_y, walkers: int):
-    """Cycles a lane walks for each pixel: ``2 (dx + 1) + 2 (dy + 1)`` (one walker) or
-    ``2 (max(dx, dy) + 1)`` (two), ``dx``, ``dy`` the slowest tree's split nodes."""
+    """Cycles a lane walks for each pixel: ``(2 dx + 3) + (2 dy + 3)`` (one walker) or
+    ``2 max(dx, dy) + 3`` (two), ``dx``, ``dy`` the slowest tree's split nodes."""
     dx = np.max(np.asarray(depth_x), axis=0)
     dy = np.max(np.asarray(depth_y), axis=0)
     if walkers == 1:
-        return 2 * (dx + 1) + 2 * (dy + 1)
-    return 2 * (np.maximum(dx, dy) + 1)
+        return (2 * dx + 3) + (2 * dy + 3)
+    return 2 * np.maximum(dx, dy) + 3
 
 
 def forest_cycles(depth_x, depth_y, walkers: int = 1, lanes: int = 1):
@@ -205,8 +205,8 @@ def forest_cycles(depth_x, depth_y, walkers: int = 1, lanes: int = 1):
     from the input transfer of pixel ``k`` to its output transfer.  The schedule of
     :class:`~tauflow.rtl.forest.Forest`: pixel ``k`` goes to lane ``k mod lanes`` and
     walks there for ``T`` cycles (one walker per pixel: ``T = Tx + Ty``, ``Tx = 2 (max
-    over trees of depth_x + 1)``, ``Ty`` likewise; two: ``T = 2 (max over trees and
-    channels + 1)``).  The lane holds the sums ``T`` cycles after the transfer, or as
+    over trees of depth_x) + 3``, ``Ty`` likewise; two: ``T = 2 (max over trees and
+    channels) + 3``: the root's fetch and read register, then two cycles a level).  The lane holds the sums ``T`` cycles after the transfer, or as
     soon as its result register has passed on the lane's previous pixel; it takes its
     next pixel one cycle later.  Results leave in input order, one per cycle at most,
     through one output register.  With one lane: interval ``T + 1``, latency ``T + 2``.

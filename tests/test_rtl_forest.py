@@ -160,7 +160,7 @@ def run_engine(cfg, words, samples, walkers=1):
 
 @pytest.mark.parametrize("which", ["default", "small"])
 def test_engine_cycles(which):
-    """Every walk takes exactly 2 (d + 1) cycles (d: split nodes visited, the model's
+    """Every walk takes exactly 2 d + 3 cycles (d: split nodes visited, the model's
     depth) and ends on the model's leaf; both channels' features.  (The cocotb runs
     check every pixel's latency, set by the slowest tree's walk, exactly too.)"""
     cfg, qf, fx, fy, _, _ = default_set() if which == "default" else small_set()
@@ -172,13 +172,13 @@ def test_engine_cycles(which):
         leaf, depth = qf.traverse(x)
         res = run_engine(cfg, words[t], x)
         assert np.array_equal(res[:, 0], leaf[t])
-        assert np.array_equal(res[:, 1], 2 * (depth[t] + 1))
+        assert np.array_equal(res[:, 1], 2 * depth[t] + 3)
 
 
 @pytest.mark.parametrize("walkers", [2, 3, 6])
 def test_engine_walkers(walkers):
     """Several walks at once, two on the ports of each memory copy (``ceil(walkers /
-    2)`` copies), each exactly 2 (d + 1) cycles."""
+    2)`` copies), each exactly 2 d + 3 cycles."""
     cfg, qf, fx, fy, _, _ = small_set()
     n = 300 // walkers * 2
     t = 1
@@ -191,7 +191,7 @@ def test_engine_walkers(walkers):
     for r, x in zip(res, samples):
         leaf, depth = qf.traverse(x)
         assert np.array_equal(r[:, 0], leaf[t])
-        assert np.array_equal(r[:, 1], 2 * (depth[t] + 1))
+        assert np.array_equal(r[:, 1], 2 * depth[t] + 3)
 
 
 def test_node_depth():
@@ -352,19 +352,19 @@ def test_forest_lint(which, walkers, lanes):
 
 
 def test_worst_case_cycles():
-    """Full configuration (20 trees, depth 11): at most 65 cycles per pixel."""
+    """Full configuration (20 trees, depth 11): a walk 2 * 11 + 3 = 25 cycles."""
     cfg = DEFAULT
     d = np.full((cfg.n_trees, 1), cfg.max_depth)
-    assert [int(v[0]) for v in forest_cycles(d, d)] == [4 * cfg.max_depth + 5,
-                                                        4 * cfg.max_depth + 6] == [49, 50]
-    assert [int(v[0]) for v in forest_cycles(d, d, walkers=2)] == [25, 26]
-    assert forest_worst_case(cfg.max_depth, 1, 1) == (49, 50)
-    assert forest_worst_case(cfg.max_depth, 2, 1) == (25, 26)
-    assert forest_worst_case(cfg.max_depth, 2, 3) == (25 / 3, 26)
-    # three lanes: three pixels per 25 cycles, each 26 cycles from input to output
+    assert [int(v[0]) for v in forest_cycles(d, d)] == [4 * cfg.max_depth + 7,
+                                                        4 * cfg.max_depth + 8] == [51, 52]
+    assert [int(v[0]) for v in forest_cycles(d, d, walkers=2)] == [26, 27]
+    assert forest_worst_case(cfg.max_depth, 1, 1) == (51, 52)
+    assert forest_worst_case(cfg.max_depth, 2, 1) == (26, 27)
+    assert forest_worst_case(cfg.max_depth, 2, 3) == (26 / 3, 27)
+    # three lanes: three pixels per 26 cycles, each 27 cycles from input to output
     d = np.full((cfg.n_trees, 30), cfg.max_depth)
     interval, latency = forest_cycles(d, d, walkers=2, lanes=3)
-    assert np.array_equal(interval, np.tile([1, 1, 23], 10)) and (latency == 26).all()
+    assert np.array_equal(interval, np.tile([1, 1, 24], 10)) and (latency == 27).all()
 
 
 def test_forest_cycles_one_lane():
@@ -373,8 +373,8 @@ def test_forest_cycles_one_lane():
     _, dx = qf.traverse(fx)
     _, dy = qf.traverse(fy)
     for walkers in (1, 2):
-        t = (2 * (dx.max(0) + 1) + 2 * (dy.max(0) + 1) if walkers == 1 else
-             2 * (np.maximum(dx.max(0), dy.max(0)) + 1))
+        t = ((2 * dx.max(0) + 3) + (2 * dy.max(0) + 3) if walkers == 1 else
+             2 * np.maximum(dx.max(0), dy.max(0)) + 3)
         interval, latency = forest_cycles(dx, dy, walkers)
         assert np.array_equal(interval, t + 1) and np.array_equal(latency, t + 2)
 

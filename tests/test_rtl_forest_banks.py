@@ -259,7 +259,7 @@ def test_bank_switch_amaranth(walkers, lanes):
 @pytest.mark.parametrize("walkers,lanes", SETTINGS, ids=SETTING_IDS)
 def test_overrun_amaranth(walkers, lanes):
     """Corrupt roots written into bank 1 while streaming, switched to at K1: the stream
-    goes on (one output per input, exact schedule: the cut walks take 2 (max_depth + 1)
+    goes on (one output per input, exact schedule: the cut walks take 2 max_depth + 3
     cycles), those trees give leaf 0, and ``overrun`` rises and stays."""
     sc = scenario(walkers, lanes, bad=True)
     got, t_in, t_out, done, overrun = run_banked(sc, walkers, lanes)
@@ -307,7 +307,10 @@ def run_engine_banked(cfg, words, samples, walkers, writes):
     state = {}
 
     async def final(ctx):
-        await ctx.tick().repeat(4 * len(writes) + 10)
+        # after the writes and every walk (each at most 2 max_depth + 3 cycles, then a
+        # cycle to the next start)
+        longest = max(len(s) for s in samples) * (2 * cfg.max_depth + 4)
+        await ctx.tick().repeat(max(4 * len(writes), longest) + 10)
         state["overrun"] = ctx.get(dut.overrun)
     sim.add_testbench(final)
     sim.run()
@@ -318,7 +321,7 @@ def run_engine_banked(cfg, words, samples, walkers, writes):
 def test_engine_banks(walkers):
     """Each walk reads the bank it started with: bank 0 holds tree A (configuration),
     bank 1 gets tree B written word by word while the walkers run (on the shared port
-    between their fetches); walks of bank 1 begin once B is in.  Exact 2 (d + 1) cycles,
+    between their fetches); walks of bank 1 begin once B is in.  Exact 2 d + 3 cycles,
     no overrun."""
     cfg, qa, fx, fy, _, _ = small_set()
     qb = random_qforest(cfg, np.random.default_rng(11))
@@ -334,7 +337,7 @@ def test_engine_banks(walkers):
         lb, db = qb.traverse(xs)
         bank = (np.arange(m) > pre).astype(int)
         samples.append(list(zip(bank.tolist(), xs)))
-        want.append((np.where(bank, lb[t], la[t]), 2 * (np.where(bank, db[t], da[t]) + 1)))
+        want.append((np.where(bank, lb[t], la[t]), 2 * np.where(bank, db[t], da[t]) + 3))
     res, overrun = run_engine_banked(cfg, wa, samples, walkers,
                                      [(1, a, v) for a, v in enumerate(wb)])
     for r, (leaf, cycles) in zip(res, want):
@@ -345,7 +348,7 @@ def test_engine_banks(walkers):
 @pytest.mark.parametrize("walkers", [1, 2])
 def test_engine_level_bound(walkers):
     """A root pointing to itself (bank 0, at configuration) and one pointing past the
-    tree (bank 1, written): each walk ends after max_depth + 1 compares, 2 (max_depth + 1)
+    tree (bank 1, written): each walk ends after max_depth + 1 compares, 2 max_depth + 3
     cycles, leaf 0, ``overrun`` set; a valid tree gives no overrun (the other tests)."""
     cfg, qa, fx, fy, _, _ = small_set()
     writes, _ = corrupt(cfg, qa)
@@ -354,7 +357,7 @@ def test_engine_level_bound(walkers):
     samples = [[(k % 2, v) for k, v in enumerate(x)] for _ in range(walkers)]
     res, overrun = run_engine_banked(cfg, [loop], samples, walkers, [(1, 0, past)])
     for r in res:
-        assert (r[:, 0] == 0).all() and (r[:, 1] == 2 * (cfg.max_depth + 1)).all()
+        assert (r[:, 0] == 0).all() and (r[:, 1] == 2 * cfg.max_depth + 3).all()
     assert overrun == 1
 
 

@@ -207,6 +207,25 @@ def test_folded_filter_registers(tmp_path, kind, axis, share, width):
     assert b["unregistered"] == 0 and b["do_reg"] + b["fabric_reg"] == b["ports_used"]
 
 
+@pytest.mark.parametrize("walkers", [1, 2])
+def test_tree_engine_registers(tmp_path, walkers):
+    """A tree engine of the default configuration (two banks of 1,024 node words, one
+    block RAM a copy), synthesised: every read port's data is registered before the
+    compare (the block RAM's output register), on the read-only port and on the port
+    the writes share."""
+    from tauflow.model.config import DEFAULT
+    from tauflow.model.forest import load_default
+    from tauflow.model.nodemem import QuantForest
+    from tauflow.rtl.tree_engine import TreeEngine
+    words = QuantForest.from_forest(load_default(DEFAULT), DEFAULT).words()[0]
+    e = TreeEngine(DEFAULT, words=words, walkers=walkers, banks=2)
+    res = synthesis.synthesize(rtlil.convert(e, name="top", emit_src=False), top="top",
+                               name=f"tree-engine-{walkers}", cache=tmp_path)
+    b = res["timing"]["bram"]
+    assert b["count"] >= 1 and b["ports_used"] == walkers * b["count"]
+    assert b["unregistered"] == 0 and b["do_reg"] + b["fabric_reg"] == b["ports_used"]
+
+
 def test_merge():
     a = {"levels": {"histogram": {"0": 2, "3": 1}, "max": 3, "lut_max": 3, "ports_max": 1},
          "dsp": {"count": 1, "mreg": 1, "configs": {"A1 B1 M1 P1": 1}},
