@@ -119,15 +119,18 @@ class Build:
 #: double-buffered, to save block RAM), ``hd`` for 1280 x 720 at 30 fps at 200 MHz on
 #: the stride-2 probe grid in the Gauss-first order (the spatial stage of
 #: :mod:`.gauss_first`: its Gauss and Gabor lanes sized by ``spatial_cycles``; the
-#: features and the forest at the grid points, a quarter of the pixels).
+#: features and the forest at the grid points, a quarter of the pixels).  Both keep 4
+#: chunks of the DDR history in flight (``ddr_slots``): their rate then holds while the
+#: memory answers within about 100 cycles (500 ns at 200 MHz; 2 slots: about 60 for
+#: ``fast``, under 100 for ``hd``; README, The hardware).
 BUILDS = {
     "default": Build(),
     "fast": Build(name="fast", dog_mults=3, temporal_mults=14, spatial_cycles=11,
                   feature_cycles=9, walkers=2, lanes=3, forest_banks=1, clock_mhz=200.0,
-                  target=Target(640, 480, 60.0)),
+                  target=Target(640, 480, 60.0), ddr_slots=4),
     "hd": Build(name="hd", dog_mults=5, temporal_mults=18, spatial_cycles=7,
                 feature_cycles=28, walkers=2, lanes=1, forest_banks=2, clock_mhz=200.0,
-                target=Target(1280, 720, 30.0), stride=2, gauss_first=True),
+                target=Target(1280, 720, 30.0), stride=2, gauss_first=True, ddr_slots=4),
 }
 
 
