@@ -41,6 +41,15 @@ class ForestError(ValueError):
     """A forest file that is not one, or does not fit the configuration."""
 
 
+def _kept(cls, trees, key: str):
+    """``cls`` built from ``trees``' node arrays once, and kept on ``trees`` as ``key``."""
+    c = trees.__dict__.get(key)
+    if c is None:
+        c = trees.__dict__[key] = cls(trees.feature, trees.threshold, trees.left,
+                                      trees.right, trees.n_nodes, trees.config.n_inputs)
+    return c
+
+
 class CompiledTrees:
     """The trees in flat pre-order arrays, walked by compiled code
     (:func:`~tauflow.model.kernels.forest_walk`, :func:`~tauflow.model.kernels.forest_sum`).
@@ -62,12 +71,7 @@ class CompiledTrees:
     def of(cls, trees) -> "CompiledTrees":
         """The compiled walk of ``trees`` (a :class:`Forest` or a
         :class:`~tauflow.model.nodemem.QuantForest`), built once and kept on it."""
-        c = trees.__dict__.get("_compiled")
-        if c is None:
-            c = trees.__dict__["_compiled"] = cls(
-                trees.feature, trees.threshold, trees.left, trees.right, trees.n_nodes,
-                trees.config.n_inputs)
-        return c
+        return _kept(cls, trees, "_compiled")
 
     def __init__(self, feature, threshold, left, right, n_nodes, n_features: int):
         T = len(n_nodes)
@@ -135,12 +139,8 @@ class SklearnTrees:
 
     @classmethod
     def of(cls, trees) -> "SklearnTrees":
-        c = trees.__dict__.get("_sklearn")
-        if c is None:
-            c = trees.__dict__["_sklearn"] = cls(
-                trees.feature, trees.threshold, trees.left, trees.right, trees.n_nodes,
-                trees.config.n_inputs)
-        return c
+        """As :meth:`CompiledTrees.of`."""
+        return _kept(cls, trees, "_sklearn")
 
     def __init__(self, feature, threshold, left, right, n_nodes, n_features: int):
         from sklearn.tree._tree import NODE_DTYPE, TREE_LEAF, TREE_UNDEFINED, Tree
