@@ -88,11 +88,12 @@ class CompiledTrees:
             pos[order] = np.arange(len(order))
             n = len(order)
             self.order[t, :n] = order
-            split = np.asarray(feature[t])[order] >= 0
-            feat[t, :n] = np.where(split, np.asarray(feature[t])[order], -1)
+            f = np.asarray(feature[t])[order]
+            split = f >= 0
+            feat[t, :n] = np.where(split, f, -1)
             thr[t, :n] = np.where(split, _f32_floor(np.asarray(threshold[t], np.float64)[order]),
                                   0)
-            nxt[t, :n] = np.where(split, pos[np.where(split, np.asarray(right[t])[order], 0)], 0)
+            nxt[t, :n] = np.where(split, pos[np.maximum(np.asarray(right[t])[order], 0)], 0)
         self.feat, self.thr, self.right = feat.ravel(), thr.ravel(), nxt.ravel()
         self._values = (None, None)
 

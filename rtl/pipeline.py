@@ -120,9 +120,8 @@ class Build:
 #: the stride-2 probe grid in the Gauss-first order (the spatial stage of
 #: :mod:`.gauss_first`: its Gauss and Gabor lanes sized by ``spatial_cycles``; the
 #: features and the forest at the grid points, a quarter of the pixels).  Both keep 4
-#: chunks of the DDR history in flight (``ddr_slots``): their rate then holds while the
-#: memory answers within about 100 cycles (500 ns at 200 MHz; 2 slots: about 60 for
-#: ``fast``, under 100 for ``hd``; README, The hardware).
+#: chunks of the DDR history in flight (``ddr_slots``), to hide a longer memory latency
+#: than 2 do (measured in the README, The hardware).
 BUILDS = {
     "default": Build(),
     "fast": Build(name="fast", dog_mults=3, temporal_mults=14, spatial_cycles=11,
