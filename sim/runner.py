@@ -368,11 +368,15 @@ def run_stream(component, *, name: str, layout_in, layout_out, inputs, n_out=Non
                         np.array(res["cycles_out"]))
 
 
-def lint(component, *, name: str = "lint", extra_waivers: tuple[str, ...] = ()) -> str:
+def lint(component, *, name: str = "lint", extra_waivers: tuple[str, ...] = (),
+         reset_registered: bool = False) -> str:
     """``verilator --lint-only -Wall`` on the component's Verilog with :data:`WAIVERS`
-    (and ``extra_waivers``); returns the output, raises ``AssertionError`` on any
-    warning or error."""
+    (and ``extra_waivers``), wrapped by :func:`registered_reset` with
+    ``reset_registered`` (as the Verilator-only testbench builds it); returns the
+    output, raises ``AssertionError`` on any warning or error."""
     text = verilog(component)
+    if reset_registered:
+        text = registered_reset(text)
     digest = hashlib.sha256(text.encode()).hexdigest()[:10]
     d = BUILD / f"lint-{name}-{digest}"
     d.mkdir(parents=True, exist_ok=True)
@@ -410,6 +414,38 @@ class CoreRun:
         return np.diff(np.asarray(self.figures["out_sof"]))
 
 
+#: The module name of the core inside :func:`registered_reset`'s wrapper.
+DUT = "tauflow_dut"
+
+
+def registered_reset(text: str) -> str:
+    """``text`` (a component's Verilog, top module :data:`TOP` with a ``clk`` and a
+    synchronous ``rst`` input) with that module renamed :data:`DUT` and wrapped in a new
+    ``top`` of the same ports, whose ``rst`` reaches the core through one flip-flop
+    (initially set): the core leaves reset one cycle after ``rst`` falls, and nothing
+    else changes.  For Verilator: a top-level input that feeds every register's
+    next-state logic (as Amaranth's synchronous reset does) puts all of that logic into
+    the input-combinational region, evaluated again at every ``eval()``; from a
+    register it is evaluated once a clock edge.  Fails unless the module has exactly
+    one ``rst`` input and its ports are declared one per line."""
+    head = re.search(rf"^module {TOP}\((.*?)\);\n", text, re.S | re.M)
+    if head is None:
+        raise ValueError(f"no module {TOP} in the Verilog")
+    names = [n.strip() for n in head.group(1).replace("\n", " ").split(",")]
+    end = text.index("\nendmodule", head.end())
+    decls = dict()
+    for m in re.finditer(r"^  (input|output)( \[\d+:\d+\])? (\S+);$", text[head.end():end], re.M):
+        decls[m.group(3)] = f"  {m.group(1)}{m.group(2) or ''} {m.group(3)};"
+    if set(decls) != set(names) or "rst" not in decls or "clk" not in decls:
+        raise ValueError(f"module {TOP}'s ports are not one declaration per line")
+    conns = ", ".join(f".{n}({'rst_q' if n == 'rst' else n})" for n in names)
+    wrapper = (f"\nmodule {TOP}({', '.join(names)});\n" + "\n".join(decls[n] for n in names)
+               + "\n  reg rst_q = 1'b1;\n  always @(posedge clk) rst_q <= rst;\n"
+               f"  {DUT} dut ({conns});\nendmodule\n")
+    text = text[:head.start()] + f"module {DUT}({head.group(1)});\n" + text[head.end():]
+    return text.replace("(* top = 1 *)\n", "") + wrapper
+
+
 def build_core_exe(component, *, name: str, params: dict | None = None,
                    driver: Path | None = None) -> Path:
     """Build the Verilator-only testbench ``sim/tb_core.cpp`` around a
@@ -420,8 +456,8 @@ def build_core_exe(component, *, name: str, params: dict | None = None,
     the core's generated register header ``tauflow_regs.h``, ``tauflow.tools.regs``),
     the C driver ``driver/c/tauflow_drv.c`` is linked in through the register-access
     shim ``sim/tb_driver.cpp`` (``-DTB_DRIVER=1``; :func:`run_core_exe`'s ``forest`` and
-    ``threshold``)."""
-    text = verilog(component)
+    ``threshold``).  The core's reset is registered (:func:`registered_reset`)."""
+    text = registered_reset(verilog(component))
     tb = Path(__file__).resolve().parent / "tb_core.cpp"
     args = ["--cc", "--exe", "--build", "-O3", "--x-assign", "fast", "--x-initial", "fast",
             *_waiver_args(), "--top-module", TOP, "--prefix", "Vtop"]

@@ -577,11 +577,13 @@ int main(int argc, char **argv) {
         top->clk = 1; top->eval();
     }
     top->rst = 0;
+    // The core's reset is registered (runner.registered_reset): one more cycle to leave it.
+    top->clk = 0; top->eval();
+    top->clk = 1; top->eval();
 #ifdef TB_DRIVER
     {
         const tauflow::Cycle idle_cycle = [&](const std::function<void()> &sample) {
             top->clk = 0;
-            top->eval();
 #ifdef TB_DDR
             axi.drive(0);
 #endif
@@ -615,8 +617,11 @@ int main(int argc, char **argv) {
     const long limit = 2000 + 400 * total;
     bool offer = false;
     while (true) {
+        // The falling edge needs no eval of its own: nothing is clocked on it, and every
+        // output is already settled by the rising edge's eval; the one eval below settles
+        // the falling clock and this cycle's inputs together (each eval() recomputes the
+        // input-dependent logic once, half of the model's time on the large builds).
         top->clk = 0;
-        top->eval();
         // A new pixel is offered on a go cycle of the pattern, then held until taken.
         const bool go = go_in->next();
         if (!offer && next < total && go) offer = true;

@@ -1,5 +1,7 @@
 """The simulation infrastructure (sim/) on a two-register stream pipeline."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -29,6 +31,27 @@ def test_loopback(stall_in, stall_out):
 
 def test_loopback_lint():
     runner.lint(Loopback(), name="loopback")
+
+
+def test_registered_reset():
+    """The testbench's wrapper: the same ports in the same order, ``rst`` through one
+    flip-flop into the renamed core, every other port straight through; lint-clean;
+    a Verilog without the top module, or with a port it cannot parse, is refused."""
+    text = runner.verilog(Loopback())
+    out = runner.registered_reset(text)
+    def ports(verilog):
+        head = re.search(r"^module top\((.*?)\);", verilog, re.S | re.M).group(1)
+        return [p.strip() for p in head.split(",")]
+    assert "rst" in ports(text) and ports(out) == ports(text)
+    conns = re.search(rf"{runner.DUT} dut \((.*)\);", out).group(1).split(", ")
+    assert conns == [f".{p}({'rst_q' if p == 'rst' else p})" for p in ports(text)]
+    assert "always @(posedge clk) rst_q <= rst;" in out
+    assert out.count("module top(") == 1 and out.count(f"module {runner.DUT}(") == 1
+    runner.lint(Loopback(), name="loopback-rr", reset_registered=True)
+    with pytest.raises(ValueError, match="no module top"):
+        runner.registered_reset(text.replace("module top(", "module other("))
+    with pytest.raises(ValueError, match="one declaration per line"):
+        runner.registered_reset(text.replace("  input rst;", "  input rst, rst2;"))
 
 
 @pytest.mark.parametrize("stall", ["none", "random"])
