@@ -426,14 +426,14 @@ def registered_reset(text: str) -> str:
     else changes.  For Verilator: a top-level input that feeds every register's
     next-state logic (as Amaranth's synchronous reset does) puts all of that logic into
     the input-combinational region, evaluated again at every ``eval()``; from a
-    register it is evaluated once a clock edge.  Fails unless the module has exactly
-    one ``rst`` input and its ports are declared one per line."""
+    register it is evaluated once a clock edge.  Fails (``ValueError``) unless the
+    module has ``clk`` and ``rst`` inputs and declares its ports one per line."""
     head = re.search(rf"^module {TOP}\((.*?)\);\n", text, re.S | re.M)
     if head is None:
         raise ValueError(f"no module {TOP} in the Verilog")
     names = [n.strip() for n in head.group(1).replace("\n", " ").split(",")]
     end = text.index("\nendmodule", head.end())
-    decls = dict()
+    decls = {}
     for m in re.finditer(r"^  (input|output)( \[\d+:\d+\])? (\S+);$", text[head.end():end], re.M):
         decls[m.group(3)] = f"  {m.group(1)}{m.group(2) or ''} {m.group(3)};"
     if set(decls) != set(names) or "rst" not in decls or "clk" not in decls:
