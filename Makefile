@@ -27,10 +27,10 @@ ip: $(STAMP)
 	$(PY) -m tauflow.tools.ip --out build/ip
 
 report: $(STAMP)
-	$(PY) -m tauflow.tools.report --out build/report
+	$(PY) -m tauflow.tools.report --jobs $(JOBS) --out build/report
 
 report-sweep: $(STAMP)
-	$(PY) -m tauflow.tools.report sweep --out build/report
+	$(PY) -m tauflow.tools.report sweep --jobs $(JOBS) --out build/report
 
 notebook: $(STAMP)
 	$(PY) notebooks/run.py

@@ -385,3 +385,43 @@ def test_parts_differing_only_in_written_contents_share_a_key():
     assert key(base) == key(other_ram)
     assert key(base) != key(other_rom)
     assert key(base) != base                    # something was blanked
+
+
+@pytest.mark.parametrize("jobs", [1, 2, 3])
+def test_synthesize_core_jobs(monkeypatch, jobs):
+    """``jobs`` Yosys runs at a time: the same parts in the same order whatever ``jobs``,
+    parts differing only in written memory contents synthesised once, never more than
+    ``jobs`` runs at once, and (with more than one) runs overlapping."""
+    import threading
+    import time
+    p = netlist.TOP + ".pipeline."
+    ram = _memories_rtlil(list(range(8)), [3] * 8)
+    sources = {p + "dog": "module dog", p + "forest.tree0": ram,
+               p + "forest.tree1": _memories_rtlil([7] * 8, [3] * 8),
+               p + "features": "module features", "glue": "module glue"}
+    monkeypatch.setattr(synthesis, "stage_sources", lambda text: dict(sources))
+    lock, now, peak, calls = threading.Lock(), [0], [0], []
+
+    def fake(src, *, top, name, cache, timeout=None, script=None):
+        with lock:
+            now[0] += 1
+            peak[0] = max(peak[0], now[0])
+            calls.append(name)
+        time.sleep(0.2)
+        with lock:
+            now[0] -= 1
+        n = len(src)
+        return {"resources": {"LUT": n, "LUT_memory": 0, "FF": 1, "DSP48E1": 0,
+                              "RAMB36": 0.5, "unknown": {}},
+                "lut_depth": n % 7, "seconds": 1.0, "cached": False, "hash": name}
+
+    monkeypatch.setattr(synthesis, "synthesize", fake)
+    r = synthesis.synthesize_core("", name="t", cache=None, jobs=jobs, log=lambda s: None)
+    assert list(r["parts"]) == ["dog", "forest.tree0", "forest.tree1", "features", "glue"]
+    assert sorted(calls) == sorted(f"t-{k}" for k in ["dog", "forest.tree0", "features",
+                                                      "glue"])
+    assert r["parts"]["forest.tree1"]["same_as"] == "forest.tree0"
+    assert r["resources"]["RAMB36"] == 2.5 and r["seconds"] == 5.0
+    assert peak[0] == min(jobs, 4)
+    with pytest.raises(ValueError, match="jobs must be at least 1"):
+        synthesis.synthesize_core("", name="t", cache=None, jobs=0)

@@ -112,14 +112,14 @@ def report(*, out: Path, width: int = 320, height: int = 240,
            route: str = DEFAULT_ROUTE, stores=("ddr", "onchip"), sim: bool = True,
            sim_frames_n: int = 3, sim_store: str = "ddr", sim_size=None,
            timeout: float | None = None, cfg=None, forest=None, build=None, fast=None,
-           builds=(), ecp5: bool = True, log=print) -> dict:
+           builds=(), ecp5: bool = True, jobs: int = 1, log=print) -> dict:
     """Build, synthesise and simulate the core; write ``report.md`` and ``report.json``
     into ``out`` and return the report.  Default: the default configuration, the shipped
     forest, ``BUILDS["default"]`` (and ``BUILDS["fast"]`` for its rates).  The
     simulation runs the ``sim_store`` variant (the default build's DDR store: the
     Verilator testbench answers ``m_axi`` from its memory model).  ``ecp5``: the ECP5
     place-and-route cross-check of :data:`ECP5_PARTS` (on the first row's netlist, per
-    stage route only)."""
+    stage route only).  ``jobs``: Yosys runs at a time (:func:`~.synthesis.synthesize_core`)."""
     from tauflow.model.config import DEFAULT
     from tauflow.model.fixed import FixedModel
     from tauflow.model.forest import load_default
@@ -139,7 +139,8 @@ def report(*, out: Path, width: int = 320, height: int = 240,
         t0 = time.monotonic()
         try:
             syn = synthesize_core(text, name=f"{b.name}-{cfg.name}-{store}-{width}x{height}",
-                                  cache=out / "synth", route=route, timeout=timeout, log=log)
+                                  cache=out / "synth", route=route, timeout=timeout,
+                                  jobs=jobs, log=log)
         except RuntimeError as e:
             if route == "full":
                 _write_full(out, f"did not complete on the {store} build after "
@@ -197,7 +198,7 @@ def report(*, out: Path, width: int = 320, height: int = 240,
                             "bandwidth": (rd + wr) * width * height * model_fps},
     }
     rep["builds"] = [build_entry(cfg, forest, n, out=out, route=route, sim=sim,
-                                 frames=sim_frames_n, timeout=timeout, log=log)
+                                 frames=sim_frames_n, timeout=timeout, jobs=jobs, log=log)
                      for n in builds]
     (out / "report.json").write_text(json.dumps(rep, indent=1, default=str) + "\n")
     (out / "report.md").write_text(render.markdown(rep))
@@ -211,7 +212,7 @@ HP_PORT_BYTES_S = 8 * 150e6
 
 def build_entry(cfg, forest, build, *, out: Path, route: str = DEFAULT_ROUTE,
                 sim: bool = True, frames: int = 3, timeout: float | None = None,
-                log=print) -> dict:
+                jobs: int = 1, log=print) -> dict:
     """One build (a :class:`~tauflow.rtl.pipeline.Build` or the name of one of
     :data:`~tauflow.rtl.pipeline.BUILDS`) at its target's frame size:
     resources (per-stage synthesis), cycles per pixel (simulated over ``frames`` whole
@@ -227,7 +228,8 @@ def build_entry(cfg, forest, build, *, out: Path, route: str = DEFAULT_ROUTE,
     text = core_netlist(cfg, forest, b, w, h, cache=out / "netlist")
     log(f"  RTLIL {name} {w}x{h}: {len(text):,} bytes ({time.monotonic() - t0:.0f} s)")
     syn = synthesize_core(text, name=f"{b.name}-{cfg.name}-{b.frame_store}-{w}x{h}",
-                          cache=out / "synth", route=route, timeout=timeout, log=log)
+                          cache=out / "synth", route=route, timeout=timeout, jobs=jobs,
+                          log=log)
     res = syn["resources"]
     z = utilisation(res, "XC7Z045")
     schedule = max(stage_cycles(cfg, b, w, h).values())
@@ -292,7 +294,8 @@ SWEEP = [
 
 def sweep(*, out: Path, width: int = 320, height: int = 240, store: str = "ddr",
           points=SWEEP, images=None, timeout: float | None = None, log=print,
-          forest=None, fill_rows: float | None = None, reference: Path | None = None) -> dict:
+          forest=None, fill_rows: float | None = None, reference: Path | None = None,
+          jobs: int = 1) -> dict:
     """Resources (per-stage synthesis), frame rate (schedule with the spatial stage's
     fill; :func:`frame_cycles`) and Table 1 accuracy (fixed model) of each point; writes
     ``sweep.md``, ``sweep.json`` and ``sweep_*.png`` into ``out``.  ``reference``: a
@@ -320,7 +323,8 @@ def sweep(*, out: Path, width: int = 320, height: int = 240, store: str = "ddr",
                                           frame_store=store, **changes)
         text = core_netlist(cfg, f, build, width, height, cache=out / "netlist")
         syn = synthesize_core(text, name=f"sweep-{k}t-{store}-{width}x{height}",
-                              cache=out / "synth", route="stages", timeout=timeout, log=log)
+                              cache=out / "synth", route="stages", timeout=timeout,
+                              jobs=jobs, log=log)
         st = stage_cycles(cfg, build, width, height)
         cyc = frame_cycles(cfg, build, width, height, fill_rows)
         rows.append({"label": label, "trees": k, "build": asdict(build),
@@ -405,13 +409,15 @@ def main(argv=None) -> int:
     p.add_argument("--ddr-slots", type=int, default=None,
                    help="throughput: simulate the builds with this many DDR history slots "
                         "(Build.ddr_slots) instead of their own")
-    p.add_argument("--builds", default="default,fast",
+    p.add_argument("--builds", default=None,
                    help="named builds of the builds table, each at its target frame size "
-                        "(comma-separated; default default,fast; '' for none)")
+                        "(comma-separated; default every build of BUILDS; '' for none)")
     p.add_argument("--store", choices=["ddr", "onchip", "both"], default="both",
                    help="frame store(s) of the report's rows (default both)")
     p.add_argument("--images", type=int, help="sweep: first N Table 1 images only")
     p.add_argument("--timeout", type=float, help="seconds allowed per Yosys run")
+    p.add_argument("--jobs", type=int, default=1,
+                   help="Yosys runs at a time (default 1; `make report` passes JOBS, 2)")
     p.add_argument("--ecp5-parts", default="",
                    help="builds: parts (short names, comma-separated) of each build to place "
                         "and route on the ECP5 at the build's clock (default none)")
@@ -424,7 +430,7 @@ def main(argv=None) -> int:
                    help="sweep: the `make eval` flow.json quoted beside a run on fewer images")
     a = p.parse_args(argv)
     from tauflow.rtl.pipeline import BUILDS
-    names = [n for n in a.builds.split(",") if n]
+    names = list(BUILDS) if a.builds is None else [n for n in a.builds.split(",") if n]
     unknown = [n for n in names if n not in BUILDS]
     if unknown:
         print(f"tauflow report: no build named {', '.join(unknown)} "
@@ -480,7 +486,7 @@ def main(argv=None) -> int:
                 else:
                     e = rec[n] = build_entry(DEFAULT, forest, n, out=out, route=a.synth,
                                              sim=not a.no_sim, frames=a.frames,
-                                             timeout=a.timeout)
+                                             timeout=a.timeout, jobs=a.jobs)
                     _print_build(n, e)
                 if parts:
                     b = BUILDS[n]
@@ -495,7 +501,8 @@ def main(argv=None) -> int:
         elif a.what == "sweep":
             from tauflow.model.evaluate import EVAL_IMAGES
             imgs = list(EVAL_IMAGES[: a.images]) if a.images else None
-            res = sweep(out=out, images=imgs, timeout=a.timeout, reference=Path(a.reference))
+            res = sweep(out=out, images=imgs, timeout=a.timeout, reference=Path(a.reference),
+                        jobs=a.jobs)
             print(render.sweep_markdown(res, Path(a.reference)))
         else:
             stores = ("ddr", "onchip") if a.store == "both" else (a.store,)
@@ -504,7 +511,7 @@ def main(argv=None) -> int:
             sim_size = _size(a.sim_size) if a.sim_size else None
             rep = report(out=out, route=a.synth, stores=stores, sim=not a.no_sim,
                          sim_frames_n=a.frames, sim_size=sim_size, timeout=a.timeout,
-                         builds=tuple(names),
+                         builds=tuple(names), jobs=a.jobs,
                          ecp5=not a.no_ecp5)
             print(render.table(rep))
             print(f"{out}/report.md, report.json ({time.monotonic() - t0:.0f} s)")

@@ -258,11 +258,13 @@ def without_written_contents(text: str) -> str:
 
 
 def synthesize_core(text: str, *, name: str, cache: Path, route: str = "stages",
-                    timeout: float | None = None, log=print) -> dict:
+                    timeout: float | None = None, jobs: int = 1, log=print) -> dict:
     """Resources of the core whose RTLIL is ``text``: ``route="full"`` one flattened
-    synthesis; ``"stages"`` the sum over :func:`stage_sources`.  Returns ``route``,
-    ``resources`` (total), ``lut_depth`` (the deepest part's, and ``deepest``: which),
-    ``seconds`` (Yosys time of all parts, cached or not), ``parts`` (per part)."""
+    synthesis; ``"stages"`` the sum over :func:`stage_sources`, ``jobs`` Yosys runs at a
+    time (each a process of its own; the result does not depend on ``jobs``).  Returns
+    ``route``, ``resources`` (total), ``lut_depth`` (the deepest part's, and ``deepest``:
+    which), ``seconds`` (Yosys time of all parts, cached or not), ``parts`` (per part, in
+    :func:`stage_sources` order)."""
     if route == "full":
         r = synthesize(text, top=TOP, name=f"{name}-full", cache=cache,
                        timeout=timeout)
@@ -272,8 +274,11 @@ def synthesize_core(text: str, *, name: str, cache: Path, route: str = "stages",
                 "deepest": TOP, "seconds": r["seconds"], "parts": {TOP: r}}
     if route != "stages":
         raise ValueError(f"route must be 'full' or 'stages', not {route!r}")
-    parts = {}
+    if jobs < 1:
+        raise ValueError(f"jobs must be at least 1, not {jobs}")
+    runs = {}       # short name -> (renamed source, its top, own source, own top, script)
     same = {}       # netlist but memory contents -> the part synthesised for it
+    order = []      # (short name, the part it is synthesised as)
     for part, src in stage_sources(text).items():
         short = part.removeprefix(f"{TOP}.pipeline.").removeprefix(f"{TOP}.")
         # Named after a placeholder, so parts that differ only in their hierarchy name
@@ -286,27 +291,44 @@ def synthesize_core(text: str, *, name: str, cache: Path, route: str = "stages",
         # port (the tree engines' node memories: block RAM, whose contents change no
         # cell) share one synthesis too.
         key = hashlib.sha256(without_written_contents(src_).encode()).hexdigest()
-        if key in same:
-            r = dict(parts[same[key]], cached=True, same_as=same[key])
-            log(f"  synthesis {name} / {short}: as {same[key]} (only memory contents differ)")
-            parts[short] = r
-            continue
-        same[key] = short
-        script = SCRIPT_NARROW_MUX if NARROW_MUX_PARTS.match(short) else SCRIPT
+        order.append((short, same.setdefault(key, short)))
+        if same[key] == short:
+            script = SCRIPT_NARROW_MUX if NARROW_MUX_PARTS.match(short) else SCRIPT
+            runs[short] = (src_, top_, src, None if part == "glue" else part_top(part),
+                           script)
+
+    def run(short: str) -> dict:
+        src_, top_, src, own_top, script = runs[short]
         try:
             r = synthesize(src_, top=top_, name=f"{name}-{short}", cache=cache,
                            timeout=timeout, script=script)
         except RuntimeError:
-            if part == "glue":
+            if own_top is None:
                 raise
             # Yosys 0.70's ABC9 reintegration asserts on some renamed parts: their own names.
-            r = synthesize(src, top=part_top(part), name=f"{name}-{short}", cache=cache,
+            r = synthesize(src, top=own_top, name=f"{name}-{short}", cache=cache,
                            timeout=timeout, script=script)
         log(f"  synthesis {name} / {short}: {r['seconds']:.0f} s"
             f"{' (cached)' if r['cached'] else ''}; LUT {r['resources']['LUT']}, "
             f"FF {r['resources']['FF']}, DSP {r['resources']['DSP48E1']}, "
             f"RAMB36 {r['resources']['RAMB36']:g}")
-        parts[short] = r
+        return r
+
+    if jobs == 1:
+        done = {short: run(short) for short in runs}
+    else:
+        # Threads, each waiting on its own Yosys process.
+        from concurrent.futures import ThreadPoolExecutor
+        with ThreadPoolExecutor(max_workers=jobs) as pool:
+            futures = {short: pool.submit(run, short) for short in runs}
+            done = {short: f.result() for short, f in futures.items()}
+    parts = {}
+    for short, first in order:
+        if first == short:
+            parts[short] = done[short]
+        else:
+            log(f"  synthesis {name} / {short}: as {first} (only memory contents differ)")
+            parts[short] = dict(done[first], cached=True, same_as=first)
     depth = {k: v["lut_depth"] or 0 for k, v in parts.items()}
     deepest = max(depth, key=depth.get)
     return {"route": "stages", "resources": add_resources(p["resources"] for p in parts.values()),
