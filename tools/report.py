@@ -115,7 +115,8 @@ def report(*, out: Path, width: int = 320, height: int = 240,
            builds=(), ecp5: bool = True, jobs: int = 1, log=print) -> dict:
     """Build, synthesise and simulate the core; write ``report.md`` and ``report.json``
     into ``out`` and return the report.  Default: the default configuration, the shipped
-    forest, ``BUILDS["default"]`` (and ``BUILDS["fast"]`` for its rates).  The
+    forest, ``BUILDS["default"]`` (and ``BUILDS["fast"]``'s schedule beside its rates when
+    ``builds``, each synthesised and simulated at its target, leaves it out).  The
     simulation runs the ``sim_store`` variant (the default build's DDR store: the
     Verilator testbench answers ``m_axi`` from its memory model).  ``ecp5``: the ECP5
     place-and-route cross-check of :data:`ECP5_PARTS` (on the first row's netlist, per
@@ -128,7 +129,9 @@ def report(*, out: Path, width: int = 320, height: int = 240,
     cfg = DEFAULT if cfg is None else cfg
     forest = load_default(cfg) if forest is None else forest
     base = BUILDS["default"] if build is None else build
-    fast = BUILDS["fast"] if fast is None and build is None else fast
+    # The fast build's schedule beside the default's rates, unless it is simulated below.
+    fast = (BUILDS["fast"] if fast is None and build is None and "fast" not in builds
+            else fast)
     out.mkdir(parents=True, exist_ok=True)
     rows, secs, ecp5_res = [], [], None
     for store in stores:
@@ -197,8 +200,13 @@ def report(*, out: Path, width: int = 320, height: int = 240,
         "memory_measured": {"fps": model_fps,
                             "bandwidth": (rd + wr) * width * height * model_fps},
     }
+    # The default build's simulation above is the one its builds entry would run again.
+    same = (sim_res if sim_res and build is None and sim_store == base.frame_store
+            and (sim_res["width"], sim_res["height"]) == (base.target.width,
+                                                          base.target.height) else None)
     rep["builds"] = [build_entry(cfg, forest, n, out=out, route=route, sim=sim,
-                                 frames=sim_frames_n, timeout=timeout, jobs=jobs, log=log)
+                                 frames=sim_frames_n, timeout=timeout, jobs=jobs, log=log,
+                                 simulated=same if n == "default" else None)
                      for n in builds]
     (out / "report.json").write_text(json.dumps(rep, indent=1, default=str) + "\n")
     (out / "report.md").write_text(render.markdown(rep))
@@ -212,12 +220,14 @@ HP_PORT_BYTES_S = 8 * 150e6
 
 def build_entry(cfg, forest, build, *, out: Path, route: str = DEFAULT_ROUTE,
                 sim: bool = True, frames: int = 3, timeout: float | None = None,
-                jobs: int = 1, log=print) -> dict:
+                jobs: int = 1, log=print, simulated: dict | None = None) -> dict:
     """One build (a :class:`~tauflow.rtl.pipeline.Build` or the name of one of
     :data:`~tauflow.rtl.pipeline.BUILDS`) at its target's frame size:
     resources (per-stage synthesis), cycles per pixel (simulated over ``frames`` whole
     frames in the Verilator-only testbench, else the schedule, ``simulated`` false),
-    fps at the build's clock, latency, frame-store bandwidth and the LUT depth."""
+    fps at the build's clock, latency, frame-store bandwidth and the LUT depth.
+    ``simulated``: a :func:`~.throughput.simulate` result of this build at its target size
+    to use instead of simulating it again."""
     from tauflow.rtl.ddr_history import DdrHistory
     from tauflow.rtl.pipeline import BUILDS
     b = BUILDS[build] if isinstance(build, str) else build
@@ -246,7 +256,8 @@ def build_entry(cfg, forest, build, *, out: Path, route: str = DEFAULT_ROUTE,
                            "timing": v.get("timing")}
                        for k, v in syn["parts"].items()}}
     if sim:
-        s = simulate(cfg, forest, b, w, h, frames=frames, log=log)
+        s = simulated or simulate(cfg, forest, b, w, h, frames=frames, log=log)
+        frames = s["frames"]
         cpf = sum(s["cycles_per_frame"]) / len(s["cycles_per_frame"])
         entry.update(simulated=True, frames_simulated=frames,
                      cycles_per_frame=s["cycles_per_frame"],
@@ -396,7 +407,9 @@ def main(argv=None) -> int:
                    help="output folder (default build/report, under the current folder)")
     p.add_argument("--synth", choices=["stages", "full"], default=DEFAULT_ROUTE,
                    help=f"synthesis route (default {DEFAULT_ROUTE})")
-    p.add_argument("--frames", type=int, default=3, help="frames to simulate (default 3)")
+    p.add_argument("--frames", type=int, default=4,
+                   help="frames to simulate (default 4: cycles per frame are measured "
+                        "between the results' frame starts, so 3 whole frames)")
     p.add_argument("--no-sim", action="store_true", help="skip the simulation")
     p.add_argument("--sim-size", default=None,
                    help="simulated core frame WxH (default the report's frame, 320x240; "
