@@ -178,7 +178,8 @@ class GaussSplit(wiring.Component):
     channel's along ``y`` on the grid rows (``y_lanes`` lanes, a line memory of ``ns``
     DoG lines split between them); a fork in front (the beat moves when both have it), a
     queue of one row of words behind each (a filter holds while its output waits: so
-    both work while the other's words leave), and the merge into :func:`combined_order`.
+    both work while the other's words leave; :class:`~.streams.RegisteredQueue`, its
+    block RAM reads registered), and the merge into :func:`combined_order`.
 
     Cycles per pixel: the slower filter's, ``ns / (2 x_lanes)`` along ``x`` and ``ns /
     (2 y_lanes)`` along ``y`` (:meth:`cycles_per_pixel`), at least 1.  One multiplier a
@@ -235,8 +236,8 @@ class GaussSplit(wiring.Component):
         # each has a queue: one row of vertical words while horizontal ones leave, one
         # row of horizontal words while the vertical words of the rows that complete
         # them leave (and the lanes' slack).
-        m.submodules.vq = vq = streams.queue(elem, w // cfg.stride + 8)
-        m.submodules.hq = hq = streams.queue(elem, w + 8)
+        m.submodules.vq = vq = streams.queue(elem, w // cfg.stride + 8, registered=True)
+        m.submodules.hq = hq = streams.queue(elem, w + 8, registered=True)
         src = Signal(elem)
         m.d.comb += [src.data[0].eq(self.i.payload.dog), src.sof.eq(self.i.payload.sof),
                      src.eol.eq(self.i.payload.eol),
@@ -276,7 +277,8 @@ class GridGabor(wiring.Component):
     ``height`` frame), bit for bit :func:`tauflow.model.fixed.gauss_first_energy`: the
     words split by the order (the vertical channel's to a ``width / 2`` x ``height``
     frame, the horizontal channel's to a ``width`` x ``height / 2`` one; each through
-    a queue of one row, see :meth:`elaborate`), the horizontal channel's
+    a queue of one row, :class:`~.streams.RegisteredQueue`, see :meth:`elaborate`), the
+    horizontal channel's
     Gabor along ``x`` at the grid columns and the vertical channel's along ``y`` at the
     grid rows (:class:`~.folded.LanedFilter`, ``lanes`` each), joined.
 
@@ -335,8 +337,9 @@ class GridGabor(wiring.Component):
         # compute side by side: without it the horizontal filter takes its row only as
         # fast as it computes it, the vertical words behind that row wait, and the two
         # filters take turns (their cycles per pixel add up).
-        m.submodules.vq = vq = streams.queue(elem.shape(), w // cfg.stride + 16)
-        m.submodules.hq = hq = streams.queue(elem.shape(), w + 16)
+        m.submodules.vq = vq = streams.queue(elem.shape(), w // cfg.stride + 16,
+                                             registered=True)
+        m.submodules.hq = hq = streams.queue(elem.shape(), w + 16, registered=True)
         m.d.comb += [vq.w_data.eq(elem.as_value()), hq.w_data.eq(elem.as_value()),
                      vg.i.payload.eq(vq.r_data), vg.i.valid.eq(vq.r_rdy),
                      vq.r_en.eq(vg.i.ready),

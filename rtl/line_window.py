@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
-from amaranth.hdl import Cat, Module, Mux, Signal, Value
+from amaranth.hdl import Array, Cat, Module, Mux, Shape, Signal, Value, unsigned
 from amaranth.lib import data, wiring
 from amaranth.lib.memory import Memory
 
+from .bram import XC7_PORTS, slices
 from .layouts import window_layout
 from .raster import RasterScan, window_signature
 
-__all__ = ["LineWindow"]
+__all__ = ["DEEPEST_UNBANKED", "LineWindow"]
+
+#: Frames at most this wide keep their line memory in one :class:`~amaranth.lib.memory.
+#: Memory` (a block RAM's 36-bit port: 1K words, one block deep at any width, its read
+#: data registered); wider ones in banks (:meth:`LineWindow._banks`), where Yosys would
+#: otherwise cascade blocks and select their outputs in LUTs (measured at 1280: RAMB18E1
+#: of 512 x 36, three deep, every output into a LUT5).
+DEEPEST_UNBANKED = XC7_PORTS[1][1]
 
 
 class LineWindow(wiring.Component):
@@ -21,7 +29,9 @@ class LineWindow(wiring.Component):
     The ``size - 1`` previous lines are kept in one :class:`~amaranth.lib.memory.Memory`
     of ``width`` words, each word the column's ``size - 1`` elements (one read port,
     latency 1, its data registered before use (the block RAM's output register), and
-    one write port on the same address when the beat leaves).
+    one write port on the same address when the beat leaves); wider than
+    :data:`DEEPEST_UNBANKED`, in banks one block deep, each bank's read data registered
+    and the banks' registers selected after it (the same cycles).
 
     The output of row ``y`` needs input row ``y + r``: the frame is walked by a
     :class:`~.raster.RasterScan` with ``pad_rows = r`` (``buffered=2``: the memory is
@@ -68,10 +78,12 @@ class LineWindow(wiring.Component):
         r = n // 2
         elem = self._elem
 
-        m.submodules.lines = lines = Memory(shape=data.ArrayLayout(elem, n - 1), depth=w,
-                                            init=[])
-        rd = lines.read_port()
-        wr = lines.write_port()
+        word = data.ArrayLayout(elem, n - 1)
+        banked = w > DEEPEST_UNBANKED
+        if not banked:
+            m.submodules.lines = lines = Memory(shape=word, depth=w, init=[])
+            rd = lines.read_port()
+            wr = lines.write_port()
 
         m.submodules.scan = scan = RasterScan(elem=elem, width=w, height=h, pad_rows=r,
                                               buffered=2)
@@ -85,8 +97,7 @@ class LineWindow(wiring.Component):
 
         m.d.comb += [
             scan.o.ready.eq(~b.emit | ~self.o.valid | self.o.ready),
-            rd.addr.eq(scan.col),
-            rd.en.eq(scan.step),
+            *([] if banked else [rd.addr.eq(scan.col), rd.en.eq(scan.step)]),
         ]
         with m.If(scan.step):
             m.d.sync += a_inside.eq(inside)
@@ -96,18 +107,26 @@ class LineWindow(wiring.Component):
                 with m.Else():
                     m.d.sync += inside.eq(Cat(scan.row + 1 < h, inside[:-1]))
 
-        # The read registered as its step moves on: no logic after the memory's output.
-        q = Signal.like(Value.cast(rd.data))
-        with m.If(scan.advance):
-            m.d.sync += [b_inside.eq(a_inside), q.eq(Value.cast(rd.data))]
-        new = Value.cast(b.data)
-        old = q
-        ew = new.shape().width
-        m.d.comb += [
-            wr.addr.eq(b.col),
-            wr.en.eq(b_moves),
-            Value.cast(wr.data).eq(Cat(new, old[:ew * (n - 2)])),
-        ]
+        if not banked:
+            # The read registered as its step moves on: no logic after the memory's output.
+            q = Signal.like(Value.cast(rd.data))
+            with m.If(scan.advance):
+                m.d.sync += [b_inside.eq(a_inside), q.eq(Value.cast(rd.data))]
+            new = Value.cast(b.data)
+            old = q
+            ew = new.shape().width
+            m.d.comb += [
+                wr.addr.eq(b.col),
+                wr.en.eq(b_moves),
+                Value.cast(wr.data).eq(Cat(new, old[:ew * (n - 2)])),
+            ]
+        else:
+            with m.If(scan.advance):
+                m.d.sync += b_inside.eq(a_inside)
+            new = Value.cast(b.data)
+            ew = new.shape().width
+            old = self._banks(m, Shape.cast(word).width, scan, new, b_moves, b.col,
+                              ew * (n - 2))
 
         win = self.o.payload.win
         rows = [new] + [old[ew * (j - 1):ew * j] for j in range(1, n)]
@@ -117,3 +136,41 @@ class LineWindow(wiring.Component):
             for j in range(n):
                 m.d.sync += Value.cast(win[n - 1 - j]).eq(Mux(b_inside[j], rows[j], 0))
         return m
+
+    def _banks(self, m, bits, scan, new, b_moves, b_col, keep):
+        """The line memory of a frame wider than :data:`DEEPEST_UNBANKED` as
+        :func:`~.bram.slices` of banks one block deep, each bank's read data registered as
+        the step moves on (where the single memory's word is), the banks' registers
+        selected after that, so no block's output feeds logic; the same cycles as one
+        memory.  Returns the selected word (the previous lines); writes ``new`` (the
+        beat's element) and the word's first ``keep`` bits when the beat moves."""
+        w = self._width
+        lo = 0
+        old = Signal(bits)
+        wdata = Signal(bits)
+        for si, (sb, words) in enumerate(slices(bits, w)):
+            nb = -(-w // words)
+            abits = (words - 1).bit_length()
+            qs = []
+            for k in range(nb):
+                d = max(2, min(words, w - k * words))
+                mem = Memory(shape=unsigned(sb), depth=d, init=[])
+                m.submodules[f"lines_s{si}_b{k}"] = mem
+                rp, wp = mem.read_port(), mem.write_port()
+                q = Signal(sb, name=f"lines_s{si}_q{k}")
+                m.d.comb += [rp.addr.eq(scan.col[:abits]), rp.en.eq(scan.step),
+                             wp.addr.eq(b_col[:abits]), wp.data.eq(wdata[lo:lo + sb]),
+                             wp.en.eq(b_moves & ((b_col >> abits) == k))]
+                with m.If(scan.advance):
+                    m.d.sync += q.eq(rp.data)
+                qs.append(q)
+            sel_a = Signal(range(nb), name=f"lines_s{si}_sel_a")
+            sel_b = Signal(range(nb), name=f"lines_s{si}_sel_b")
+            with m.If(scan.step):
+                m.d.sync += sel_a.eq(scan.col >> abits)
+            with m.If(scan.advance):
+                m.d.sync += sel_b.eq(sel_a)
+            m.d.comb += old[lo:lo + sb].eq(Array(qs)[sel_b])
+            lo += sb
+        m.d.comb += wdata.eq(Cat(new, old[:keep]))
+        return old

@@ -3,7 +3,8 @@
 Every link between stages is an ``amaranth.lib.stream`` interface (``valid`` with the
 payload, ``ready`` back); a beat moves in a cycle where both are high.  The helpers
 here add no latency of their own except the register (one cycle) and the queue (the
-FIFO's).  Payloads are the caller's: the fork and the join only handshake.
+FIFO's; :class:`RegisteredQueue`'s).  Payloads are the caller's: the fork and the join
+only handshake.
 """
 
 from __future__ import annotations
@@ -11,12 +12,14 @@ from __future__ import annotations
 from functools import reduce
 from operator import and_
 
-from amaranth.hdl import Module, Shape, Signal
+from amaranth.hdl import Cat, Module, Mux, Shape, Signal
 from amaranth.lib import stream, wiring
-from amaranth.lib.fifo import SyncFIFOBuffered
+from amaranth.lib.fifo import SyncFIFO, SyncFIFOBuffered
 from amaranth.lib.wiring import In, Out
 
-__all__ = ["StreamRegister", "queue", "fork", "join"]
+from .bram import BankedMemory
+
+__all__ = ["StreamRegister", "RegisteredQueue", "queue", "fork", "join"]
 
 
 class StreamRegister(wiring.Component):
@@ -44,10 +47,69 @@ class StreamRegister(wiring.Component):
         return m
 
 
-def queue(layout, depth: int) -> SyncFIFOBuffered:
+class RegisteredQueue(wiring.Component):
+    """A first-in first-out queue whose block RAM reads are registered before any logic:
+    the ports of :class:`~amaranth.lib.fifo.SyncFIFOBuffered` (``w_data`` / ``w_en`` /
+    ``w_rdy``, ``r_data`` / ``r_rdy`` / ``r_en``, ``level``), its ``depth`` words in a
+    :class:`~.bram.BankedMemory` (each bank's read data registered, the banks selected
+    after), read ahead into an output queue of :attr:`AHEAD` beats in distributed memory.
+
+    Rules: a read is issued while the memory holds a word and the output queue has room
+    for it and the reads in flight (``out.level + in flight < AHEAD``), so a beat a cycle
+    passes through; a beat written to the empty queue is readable (``r_rdy``) 4 cycles
+    later (2 for ``SyncFIFOBuffered``).  ``w_rdy`` while the memory holds fewer than
+    ``depth`` words; ``level`` counts every beat held (at most ``depth + AHEAD``).
+    """
+
+    #: The output queue's beats: the memory's 2-cycle read and one beat to take.
+    AHEAD = BankedMemory.LATENCY + 2
+
+    def __init__(self, *, width: int, depth: int):
+        self.width, self.depth = width, depth
+        super().__init__({"w_data": In(width), "w_en": In(1), "w_rdy": Out(1),
+                          "r_data": Out(width), "r_en": In(1), "r_rdy": Out(1),
+                          "level": Out(range(depth + self.AHEAD + 1))})
+
+    def elaborate(self, platform):
+        m = Module()
+        d, lat = self.depth, BankedMemory.LATENCY
+        m.submodules.storage = mem = BankedMemory(width=self.width, depth=d)
+        m.submodules.out = out = SyncFIFO(width=self.width, depth=self.AHEAD)
+        produce, consume = Signal(range(d)), Signal(range(d))
+        stored = Signal(range(d + 1))
+        flight = Signal(lat)                 # bit k: a read issued k + 1 cycles ago
+        n_flight = sum(flight[k] for k in range(lat))
+        write = self.w_en & self.w_rdy
+        issue = (stored != 0) & (out.level + n_flight < self.AHEAD)
+        m.d.comb += [
+            self.w_rdy.eq(stored != d),
+            mem.en.eq(1), mem.w_addr.eq(produce), mem.w_data.eq(self.w_data),
+            mem.w_en.eq(write), mem.r_addr.eq(consume),
+            out.w_data.eq(mem.r_data), out.w_en.eq(flight[lat - 1]),
+            self.r_data.eq(out.r_data), self.r_rdy.eq(out.r_rdy), out.r_en.eq(self.r_en),
+            self.level.eq(stored + n_flight + out.level),
+        ]
+        m.d.sync += flight.eq(Cat(issue, flight[:-1]))
+        with m.If(write):
+            m.d.sync += produce.eq(Mux(produce == d - 1, 0, produce + 1))
+        with m.If(issue):
+            m.d.sync += consume.eq(Mux(consume == d - 1, 0, consume + 1))
+        with m.If(write & ~issue):
+            m.d.sync += stored.eq(stored + 1)
+        with m.Elif(issue & ~write):
+            m.d.sync += stored.eq(stored - 1)
+        return m
+
+
+def queue(layout, depth: int, registered: bool = False):
     """A first-in first-out queue of ``depth`` beats of ``layout`` (``w_en`` / ``w_rdy``
-    in, ``r_rdy`` / ``r_en`` out; read latency 1 behind the buffered output)."""
-    return SyncFIFOBuffered(width=Shape.cast(layout).width, depth=depth)
+    in, ``r_rdy`` / ``r_en`` out): :class:`~amaranth.lib.fifo.SyncFIFOBuffered` (read
+    latency 1 behind the buffered output: its memory's read data is ``r_data``), or with
+    ``registered`` a :class:`RegisteredQueue` (for block RAM queues on a fast clock)."""
+    width = Shape.cast(layout).width
+    if registered:
+        return RegisteredQueue(width=width, depth=depth)
+    return SyncFIFOBuffered(width=width, depth=depth)
 
 
 def fork(m: Module, valid, ready, outs) -> None:

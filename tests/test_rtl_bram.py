@@ -66,3 +66,68 @@ def test_banked_memory_reads(width, depth):
     assert len(got) == len(want) > n // 2
     assert got == want
     assert len(held) > n // 10 and all(held)
+
+
+@pytest.mark.parametrize("width,depth", [(13, 1296), (9, 6)])
+def test_registered_queue(width, depth):
+    """rtl/streams.py's RegisteredQueue (a queue on the banked memory) against a list:
+    every beat out once, in order, under random writes and reads; full at ``depth``
+    stored words; a beat a cycle through it with both sides always ready; a beat into
+    the empty queue readable 4 cycles later; ``level`` the beats it holds."""
+    from collections import deque
+
+    from tauflow.rtl.streams import RegisteredQueue
+    dut = RegisteredQueue(width=width, depth=depth)
+    rng = np.random.default_rng(depth)
+    n = 4 * depth + 3000
+    sent, got, levels = deque(), [], []
+    stats = {"full": 0, "burst": 0, "latency": None}
+
+    async def tb(ctx):
+        ctx.set(dut.w_data, 5)
+        ctx.set(dut.w_en, 1)
+        await ctx.tick()                         # one beat into the empty queue
+        ctx.set(dut.w_en, 0)
+        sent.append(5)
+        for t in range(1, 10):
+            if ctx.get(dut.r_rdy):
+                stats["latency"] = t
+                break
+            await ctx.tick()
+        v = 0
+        for k in range(n):
+            # phases: fill it (no reads), drain it, then random, then both always ready
+            phase = k * 4 // n
+            w = rng.random() < (1.0 if phase in (0, 3) else 0.0 if phase == 1 else 0.6)
+            r = rng.random() < (0.0 if phase == 0 else 1.0 if phase in (1, 3) else 0.5)
+            v = (v + 1) % (1 << width)
+            ctx.set(dut.w_data, v)
+            ctx.set(dut.w_en, w)
+            ctx.set(dut.r_en, r)
+            w_ok, r_ok = ctx.get(dut.w_rdy), ctx.get(dut.r_rdy)
+            levels.append((ctx.get(dut.level), len(sent)))
+            if w and not w_ok:
+                stats["full"] += 1
+            if r and r_ok:
+                got.append((ctx.get(dut.r_data), sent.popleft()))
+                if phase == 3 and w and w_ok:
+                    stats["burst"] += 1
+            if w and w_ok:
+                sent.append(v)
+            await ctx.tick()
+
+    sim = Simulator(dut)
+    sim.add_clock(1e-8)
+    sim.add_testbench(tb)
+    sim.run()
+    assert stats["latency"] == 4
+    assert len(got) > n // 4 and all(a == b for a, b in got)
+    assert all(lv == held for lv, held in levels)
+    assert max(held for _, held in levels) >= depth and stats["full"] > 0
+    assert stats["burst"] >= n // 4 - 2 * depth - 10     # a beat a cycle, both ready
+
+
+def test_registered_queue_lint():
+    from tauflow.rtl.streams import RegisteredQueue
+    from tauflow.sim import runner
+    runner.lint(RegisteredQueue(width=13, depth=1296), name="registered-queue")

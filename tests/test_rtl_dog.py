@@ -100,6 +100,26 @@ def test_dog_amaranth_latency():
     assert lat.min() == DoG.min_latency(mults=8) and lat.max() <= lat.min() + 2 * r
 
 
+def test_dog_amaranth_wide_frame_banked(monkeypatch):
+    """A frame wider than ``DEEPEST_UNBANKED`` (its line memory in banks, rtl/line_window.py):
+    bit for bit the model under random stalls, and cycle for cycle the single memory
+    (the same input and output cycles of every beat)."""
+    from tauflow.rtl import line_window
+    cfg = small_config()
+    h, w = 5, line_window.DEEPEST_UNBANKED + 76
+    frames = np.random.default_rng(6).integers(0, 256, size=(2, h, w), dtype=np.uint8)
+    beats = frame_beats({"pixel": frames}, (h, w), 2)
+    runs = []
+    for deepest in (line_window.DEEPEST_UNBANKED, 2 * w):
+        monkeypatch.setattr(line_window, "DEEPEST_UNBANKED", deepest)
+        got, _ = run_stream(DoG(cfg=cfg, width=w, height=h, mults=8), beats, len(beats),
+                            stall_in="random", stall_out="random", seed=5)
+        assert got == _expected(frames, cfg)
+        runs.append([t.tolist() for t in run_stream.last_cycles])
+    assert runs[0] == runs[1]
+    record_beats(len(got))
+
+
 def test_dog_amaranth_frame_smaller_than_window():
     cfg = small_config()          # 9 taps on a 3 x 4 frame: every output sees padding
     frames = np.random.default_rng(2).integers(0, 256, size=(2, 3, 4), dtype=np.uint8)
@@ -165,10 +185,12 @@ def test_dog_cocotb(config, width, height, mults, stall):
         assert cpp <= cyc + pad / (width * height)
 
 
-@pytest.mark.parametrize("config,mults", [("small", 1), ("default", 1), ("default", 25)])
-def test_dog_lint(config, mults):
-    runner.lint(DoG(cfg=CONFIGS[config], width=96, height=64, mults=mults),
-                name=f"dog-{config}-m{mults}")
+@pytest.mark.parametrize("config,mults,width", [("small", 1, 96), ("default", 1, 96),
+                                               ("default", 25, 96), ("small", 8, 1100)])
+def test_dog_lint(config, mults, width):
+    """Lint clean, also at a width whose line memory is banked (1100)."""
+    runner.lint(DoG(cfg=CONFIGS[config], width=width, height=64, mults=mults),
+                name=f"dog-{config}-m{mults}-w{width}")
 
 
 @pytest.mark.slow

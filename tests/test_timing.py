@@ -207,6 +207,42 @@ def test_folded_filter_registers(tmp_path, kind, axis, share, width):
     assert b["unregistered"] == 0 and b["do_reg"] + b["fabric_reg"] == b["ports_used"]
 
 
+@pytest.mark.parametrize("width", [1280, 640])
+def test_line_window_registers(tmp_path, width):
+    """The DoG's line window of the default configuration (40 lines of 8-bit pixels),
+    synthesised: at 1280 wide (the hd build; banked, rtl/line_window.py) as at 640 (one
+    memory) every block RAM read is registered before any logic.  Fails on the single
+    memory at 1280 (Yosys cascades it three blocks deep: 54 ports into LUTs)."""
+    from tauflow.model.config import DEFAULT
+    from tauflow.rtl.layouts import shape_of
+    from tauflow.rtl.line_window import LineWindow
+    f = LineWindow(size=DEFAULT.dog_size, elem=shape_of(DEFAULT.fx.pixel), width=width,
+                   height=8)
+    res = synthesis.synthesize(rtlil.convert(f, name="top", emit_src=False), top="top",
+                               name=f"line-window-{width}", cache=tmp_path)
+    b = res["timing"]["bram"]
+    assert b["count"] >= 9
+    assert b["unregistered"] == 0 and b["do_reg"] + b["fabric_reg"] == b["ports_used"]
+
+
+@pytest.mark.parametrize("registered", [True, False])
+def test_queue_registers(tmp_path, registered):
+    """A row queue of the hd build's grid stage (1,296 words of 13 bits), synthesised:
+    as a RegisteredQueue (rtl/streams.py) every block RAM read is registered before any
+    logic; as SyncFIFOBuffered none is (its memory's read data is the queue's output)."""
+    from tauflow.rtl.streams import queue
+    q = queue(13, 1296, registered=registered)
+    ports = [q.w_data, q.w_en, q.w_rdy, q.r_data, q.r_en, q.r_rdy, q.level]
+    res = synthesis.synthesize(rtlil.convert(q, name="top", emit_src=False, ports=ports),
+                               top="top", name=f"queue-{registered}", cache=tmp_path)
+    b = res["timing"]["bram"]
+    assert b["count"] >= 1
+    if registered:
+        assert b["unregistered"] == 0 and b["do_reg"] + b["fabric_reg"] == b["ports_used"]
+    else:
+        assert b["unregistered"] == b["ports_used"]
+
+
 @pytest.mark.parametrize("walkers", [1, 2])
 def test_tree_engine_registers(tmp_path, walkers):
     """A tree engine of the default configuration (two banks of 1,024 node words, one
