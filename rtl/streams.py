@@ -61,7 +61,8 @@ class RegisteredQueue(wiring.Component):
     ``depth`` words; ``level`` counts every beat held (at most ``depth + AHEAD``).
     """
 
-    #: The output queue's beats: the memory's 2-cycle read and one beat to take.
+    #: The output queue's beats: room for the reads in flight (``BankedMemory.LATENCY``),
+    #: the beat on ``r_data`` and the read issued this cycle, so a beat a cycle.
     AHEAD = BankedMemory.LATENCY + 2
 
     def __init__(self, *, width: int, depth: int):
