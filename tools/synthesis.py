@@ -20,6 +20,7 @@ import re
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from . import timing
@@ -314,14 +315,10 @@ def synthesize_core(text: str, *, name: str, cache: Path, route: str = "stages",
             f"RAMB36 {r['resources']['RAMB36']:g}")
         return r
 
-    if jobs == 1:
-        done = {short: run(short) for short in runs}
-    else:
-        # Threads, each waiting on its own Yosys process.
-        from concurrent.futures import ThreadPoolExecutor
-        with ThreadPoolExecutor(max_workers=jobs) as pool:
-            futures = {short: pool.submit(run, short) for short in runs}
-            done = {short: f.result() for short, f in futures.items()}
+    # Threads, each waiting on its own Yosys process.
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        futures = {short: pool.submit(run, short) for short in runs}
+        done = {short: f.result() for short, f in futures.items()}
     parts = {}
     for short, first in order:
         if first == short:
