@@ -9,9 +9,10 @@ Choices where the paper is ambiguous (each measured by ``tauflow ablate``):
 
 ``sigma_s``
     The paper prints "standard deviation sigma_S = NS" for the spatial Gaussian of
-    Eq. (2).  Read literally (sigma = 41 over 41 taps) the window is almost flat.  The
-    default follows the print (``sigma_s=None`` means ``ns``); ``sigma_s`` set to a
-    number overrides it (e.g. ``ns / 6`` puts three sigmas inside the window).
+    Eq. (2).  Read literally (sigma = 41 over 41 taps) the window is almost flat
+    (``sigma_s=None`` means ``ns``: the paper preset and the small configuration).  The
+    default is ``ns / 3``, better on every Table 1 pattern of the validation views and
+    worse on their TTC (``tauflow ablate``; README, Choices).
 ``latency_frames``
     Eq. (5) subtracts NT/2 frames.  A symmetric FIR of odd length NT delays by
     (NT - 1)/2 frames exactly; ``None`` means the paper's NT/2.
@@ -31,7 +32,7 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["Config", "Fmt", "Formats", "DEFAULT", "PAPER", "PRESETS", "small_config"]
+__all__ = ["Config", "Fmt", "Formats", "DEFAULT", "PAPER", "PRESETS", "small_config", "check_noise"]
 
 #: Frequency at which a Gaussian's frequency response falls to one half, times sigma.
 _HALF_POWER = math.sqrt(math.log(2.0) / (2.0 * math.pi**2))
@@ -200,6 +201,17 @@ class Formats:
         return cls(**kw)
 
 
+def check_noise(sigma: float = 0.0, flicker: float = 0.0) -> None:
+    """The rule of a camera's noise and flicker settings
+    (:func:`~tauflow.model.sequences.sensor_noise`, ``Config.train_noise`` and
+    ``train_flicker``): a finite sigma >= 0 grey levels, a
+    flicker fraction in [0, 1).  Raises ValueError."""
+    if not 0 <= sigma < float("inf"):
+        raise ValueError(f"noise sigma must be a number of grey levels >= 0, got {sigma}")
+    if not 0 <= flicker < 1:
+        raise ValueError(f"flicker must be a fraction in [0, 1), got {flicker}")
+
+
 @dataclass(frozen=True)
 class Config:
     """Parameters of the TTC pipeline (defaults: the paper's Section 3).
@@ -253,6 +265,14 @@ class Config:
     #: default: measured slightly worse (``tauflow ablate``).
     train_affine: float = 0.0
     train_affine_rate: float = 0.05
+    #: Camera effects on the training frames (:func:`~tauflow.model.sequences.sensor_noise`,
+    #: as ``tauflow eval ttc --noise`` applies them): each training sample's frames get
+    #: Gaussian noise of a sigma drawn uniform in ``[0, train_noise]`` grey levels and
+    #: each frame a brightness factor uniform in ``1 +- train_flicker``.  0: clean frames
+    #: (the training set is then the one without these fields; the paper's and the small
+    #: configuration's), see :data:`DEFAULT`.
+    train_noise: float = 0.0
+    train_flicker: float = 0.0
     train_images: int = 30
     image_size: tuple[int, int] = (240, 320)  # (height, width) of the paper's frames
     # --- weighted voting baseline (Eq. 6) -----------------------------------------------
@@ -296,6 +316,10 @@ class Config:
             raise ValueError(f"forest_kind must be 'boosted' or 'random', got {self.forest_kind!r}")
         if not 0 < self.learning_rate <= 1:
             raise ValueError(f"learning_rate must lie in (0, 1], got {self.learning_rate}")
+        try:
+            check_noise(self.train_noise, self.train_flicker)
+        except ValueError as e:
+            raise ValueError(f"train_noise, train_flicker: {e}") from None
         if self.feature not in ("raw", "normalized"):
             raise ValueError(f"feature must be 'raw' or 'normalized', got {self.feature!r}")
         if not 0 < self.dog_band[0] < self.dog_band[1] <= 0.5:
@@ -445,7 +469,11 @@ class Config:
         return cls(**kw)
 
 
-DEFAULT = Config()
+#: The default design: the spatial Gauss at sigma_S = NS/3 (not the printed NS, see
+#: ``sigma_s``) and the forest trained on frames with the camera's noise (sigma uniform
+#: in 0-3 grey levels per sample) and +-5% flicker.  Both chosen on the validation views
+#: (``tauflow ablate --ttc``); the figures are in the README (Choices, The forest).
+DEFAULT = Config(sigma_s=Config.ns / 3, train_noise=3.0, train_flicker=0.05)
 
 #: The paper's setup exactly: raw energies only, speeds uniform over the square.
 #: (A random forest, as the paper's, with the training settings it shipped with.)

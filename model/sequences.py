@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from .config import check_noise
+
 __all__ = [
     "Sequence", "translation", "rotation", "looming", "ttc_looming",
     "sample", "to_uint8",
@@ -37,15 +39,6 @@ class Sequence:
 
 def to_uint8(x: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(x), 0, 255).astype(np.uint8)
-
-
-def check_noise(sigma: float = 0.0, flicker: float = 0.0) -> None:
-    """The rule of :func:`sensor_noise`'s settings: a finite sigma >= 0 grey levels, a
-    flicker fraction in [0, 1).  Raises ValueError."""
-    if not 0 <= sigma < float("inf"):
-        raise ValueError(f"noise sigma must be a number of grey levels >= 0, got {sigma}")
-    if not 0 <= flicker < 1:
-        raise ValueError(f"flicker must be a fraction in [0, 1), got {flicker}")
 
 
 def sensor_noise(frames: np.ndarray, sigma: float = 0.0, flicker: float = 0.0,

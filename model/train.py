@@ -1,9 +1,10 @@
 """Training set and forest training (Section 3: 2-D translation of natural images).
 
-Each training sequence is one of ``cfg.train_images`` photographs moving at a speed
-drawn uniformly in ``[-train_speed, train_speed]^2`` pixels/frame.  At
+Each training sequence is one of ``cfg.train_images`` photographs moving at a velocity
+drawn as ``cfg.train_speeds`` says (up to ``train_speed`` pixels/frame).  At
 ``train_locations`` random interior locations both channels' features are computed
-exactly as the evaluation computes them (8-bit frames, DoG, temporal and spatial
+exactly as the evaluation computes them (8-bit frames, optionally through the camera
+effects ``cfg.train_noise`` and ``cfg.train_flicker``, DoG, temporal and spatial
 filters), only on the patch each location needs; a channel's sample is kept when its
 total energy reaches the threshold.  Sequences are drawn until ``train_samples``
 samples exist.  Everything is a function of the seed: chunk ``i`` of sequences uses
@@ -20,7 +21,7 @@ from . import energy
 from .config import Config
 from .data import training_images
 from .forest import Forest
-from .sequences import _coeffs, sample, to_uint8
+from .sequences import _coeffs, sample, sensor_noise, to_uint8
 
 __all__ = ["training_set", "train_forest", "small_forest", "patch_features"]
 
@@ -83,6 +84,22 @@ def affine_patches(coeffs: np.ndarray, pad: int, py: int, px: int, v0, a: float,
     return to_uint8(np.stack(out))
 
 
+def _camera(frames: np.ndarray, rng, cfg: Config) -> np.ndarray:
+    """``(n, nt, side, side)`` uint8 patch stacks through the training's camera effects
+    (``cfg.train_noise``, ``cfg.train_flicker``): each stack its own noise sigma, its own
+    frame gains and noise, drawn from ``rng``.  Unchanged (and ``rng`` not drawn from)
+    when both are 0."""
+    if not (cfg.train_noise or cfg.train_flicker):
+        return frames
+    if rng is None:
+        raise ValueError("the configuration's camera effects (train_noise, train_flicker) "
+                         "need a random generator")
+    sigmas = rng.uniform(0.0, cfg.train_noise, len(frames))
+    seeds = rng.integers(0, 2**63, len(frames))
+    return np.stack([sensor_noise(f, float(s), cfg.train_flicker, int(k))
+                     for f, s, k in zip(frames, sigmas, seeds)])
+
+
 def _features_of_patches(frames: np.ndarray, cfg: Config):
     """Both channels' raw energies at the centre of each ``(nt, 2r+1, 2r+1)`` patch stack."""
     r = cfg.dog_size // 2 + cfg.ns // 2
@@ -99,15 +116,16 @@ def _features_of_patches(frames: np.ndarray, cfg: Config):
 
 
 def patch_features(coeffs: np.ndarray, pad: int, points: np.ndarray, vx: float, vy: float,
-                   cfg: Config) -> tuple[np.ndarray, np.ndarray]:
-    """Features of both channels at ``points`` ((n, 2) as (y, x)) of a translation.
+                   cfg: Config, rng=None) -> tuple[np.ndarray, np.ndarray]:
+    """Features of both channels at ``points`` ((n, 2) as (y, x)) of a translation,
+    the frames through :func:`_camera` with ``rng`` (needed when it changes them).
 
     Returns ``(fx, fy)``, each ``(n, n_features)`` raw energies.
     """
     r = cfg.dog_size // 2 + cfg.ns // 2
     frames = np.stack([translated_patches(coeffs, pad, py, px, vx, vy, r, cfg.nt)
                        for py, px in points])
-    return _features_of_patches(frames, cfg)
+    return _features_of_patches(_camera(frames, rng, cfg), cfg)
 
 
 def _speed(rng, cfg: Config) -> tuple[float, float]:
@@ -136,7 +154,7 @@ def _chunk(cfg: Config, images: list[np.ndarray], seed_seq) -> tuple[np.ndarray,
                         rng.integers(margin, w - margin, cfg.train_locations)], axis=1)
         if rng.uniform() >= cfg.train_affine:
             vx, vy = _speed(rng, cfg)
-            fx, fy = patch_features(coeffs[k], pad, pts, vx, vy, cfg)
+            fx, fy = patch_features(coeffs[k], pad, pts, vx, vy, cfg, rng)
             vxs, vys = np.full(len(pts), vx), np.full(len(pts), vy)
         else:
             r = margin
@@ -144,7 +162,7 @@ def _chunk(cfg: Config, images: list[np.ndarray], seed_seq) -> tuple[np.ndarray,
             ab = rng.uniform(-cfg.train_affine_rate, cfg.train_affine_rate, (len(pts), 2))
             frames = np.stack([affine_patches(coeffs[k], pad, py, px, v, a, b, r, cfg.nt)
                                for (py, px), v, (a, b) in zip(pts, v0, ab)])
-            fx, fy = _features_of_patches(frames, cfg)
+            fx, fy = _features_of_patches(_camera(frames, rng, cfg), cfg)
             vxs, vys = v0[:, 0], v0[:, 1]
         for own, other, v in ((fx, fy, vxs), (fy, fx, vys)):
             keep = own.sum(axis=1) >= cfg.energy_threshold
@@ -237,6 +255,9 @@ def _set_key(cfg: Config, seed: int) -> str:
     skip = {"feature", "opponent", "cross_channel", "forest_kind", "learning_rate", "n_trees",
             "max_splits", "max_depth", "min_samples_leaf", "max_features", "name", "fx"}
     d = {k: v for k, v in cfg.describe().items() if k not in skip}
+    for k in ("train_noise", "train_flicker"):   # clean frames: the set of before they existed
+        if not d.get(k):
+            d.pop(k, None)
     d["seed"] = seed
     d["_v"] = 2
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]

@@ -48,7 +48,7 @@ def test_affine_patches_equal_the_sequences(img, coeffs, kind):
 
 
 def test_patch_features_equal_full_frame_features(img, coeffs):
-    cfg = DEFAULT
+    cfg = DEFAULT.replace(train_noise=0.0, train_flicker=0.0)   # clean frames: the camera below
     pts = np.array([[100, 100], [120, 200], [60, 50], [150, 250]])
     fx, fy = train.patch_features(coeffs, PAD, pts, 3.2, -1.5, cfg)
     seq = sequences.translation(img, 3.2, -1.5, cfg.nt)
@@ -65,3 +65,48 @@ def test_training_images_exclude_the_evaluation_images():
     assert not any(e.lower() in n.lower() for n in names for e in data.EVAL_IMAGES)
     val = [n for n, _ in data.validation_images(12)]
     assert not set(val) & set(names)
+
+
+def test_camera_effects_are_sensor_noise_per_stack(img, coeffs):
+    """With ``train_noise``/``train_flicker`` each patch stack goes through
+    ``sequences.sensor_noise`` with its own sigma and seed drawn from the chunk's
+    generator; at 0 the frames are untouched and the generator not drawn from (so the
+    clean training set is the one of before)."""
+    frames = np.stack([train.translated_patches(coeffs, PAD, 80 + 10 * k, 150, 2.0, 1.0, 40, 15)
+                       for k in range(3)])
+    clean = DEFAULT.replace(train_noise=0.0, train_flicker=0.0)
+    rng = np.random.default_rng(5)
+    assert train._camera(frames, rng, clean) is frames
+    assert rng.uniform() == np.random.default_rng(5).uniform()
+    cfg = DEFAULT.replace(train_noise=6.0, train_flicker=0.05)
+    got = train._camera(frames, np.random.default_rng(7), cfg)
+    rng = np.random.default_rng(7)
+    sig, seeds = rng.uniform(0, 6.0, 3), rng.integers(0, 2**63, 3)
+    for f, g, s, k in zip(frames, got, sig, seeds):
+        assert np.array_equal(g, sequences.sensor_noise(f, float(s), 0.05, int(k)))
+        assert not np.array_equal(g, f)
+    assert got.dtype == np.uint8 and got.shape == frames.shape
+    with pytest.raises(ValueError, match="random generator"):
+        train._camera(frames, None, cfg)
+
+
+def test_camera_settings_are_checked():
+    for bad in ({"train_noise": -1.0}, {"train_flicker": 1.0}, {"train_noise": float("inf")}):
+        with pytest.raises(ValueError, match="train_noise"):
+            DEFAULT.replace(**bad)
+
+
+def test_clean_training_set_key_ignores_the_camera_fields(monkeypatch):
+    """A clean configuration's cache key does not carry the camera fields (the sets
+    cached before they existed stay valid); a camera setting changes it."""
+    clean = DEFAULT.replace(train_noise=0.0, train_flicker=0.0)
+    key = train._set_key(clean, 0)
+    assert key != train._set_key(clean.replace(train_noise=2.0), 0)
+    assert key != train._set_key(clean.replace(train_flicker=0.05), 0)
+    assert train._set_key(DEFAULT, 0) != key
+    # A configuration without the fields (as before they existed) has the same key.
+    cls = type(clean)
+    full = cls.describe
+    monkeypatch.setattr(cls, "describe", lambda self: {
+        k: v for k, v in full(self).items() if k not in ("train_noise", "train_flicker")})
+    assert train._set_key(clean, 0) == key
