@@ -85,4 +85,4 @@ clean:
 	rm -rf build
 
 ablate: $(STAMP)
-	$(VENV)/bin/tauflow ablate --out build/eval
+	$(VENV)/bin/tauflow ablate --ttc --out build/eval

@@ -34,10 +34,10 @@ from . import ttc
 from .baselines import opencv_flow_div
 from .config import Config
 from .evaluate import TTC0
-from .sequences import ttc_looming
+from .sequences import sensor_noise, ttc_looming
 from .ttc import IDENTITY, Calibration
 
-__all__ = ["collect", "fit", "calibrate"]
+__all__ = ["collect", "fit", "frame_rms", "calibrate"]
 
 
 def _frame_ttc(samples: np.ndarray, cal: Calibration, cfg: Config) -> float:
@@ -46,12 +46,14 @@ def _frame_ttc(samples: np.ndarray, cal: Calibration, cfg: Config) -> float:
     return ttc.global_ttc(t, cfg)
 
 
-def _collect_one(model, cfg: Config, name: str, img, every: int, per_frame: int, seed: int):
+def _collect_one(model, cfg: Config, name: str, img, every: int, per_frame: int, seed: int,
+                 baselines: bool = True, noise: float = 0.0, flicker: float = 0.0):
     seq = ttc_looming(img, shape=cfg.image_size, ttc0=TTC0, fps=cfg.fps)
+    frames = sensor_noise(seq.frames, noise, flicker, seed) if noise or flicker else seq.frames
     rng = np.random.default_rng(seed)
     out = {"model": [], "farneback": [], "dis": []}
     masks = {}
-    for r in model.run(seq.frames, every=every):
+    for r in model.run(frames, every=every):
         gt = float(seq.ttc[r.frame])
         if not cfg.ttc_min - 0.5 <= gt <= cfg.ttc_max + 0.5:
             continue
@@ -59,8 +61,8 @@ def _collect_one(model, cfg: Config, name: str, img, every: int, per_frame: int,
         if d.size:
             out["model"].append((gt, rng.choice(d, min(per_frame, d.size), replace=False)))
         masks[r.frame] = (gt, r.flow_valid)
-    for m in ("farneback", "dis"):
-        maps = opencv_flow_div(seq.frames, cfg, m, {k: v for k, (_, v) in masks.items()})
+    for m in ("farneback", "dis") if baselines else ():
+        maps = opencv_flow_div(frames, cfg, m, {k: v for k, (_, v) in masks.items()})
         for k, (div_s, valid) in maps.items():
             d = div_s[valid]
             if d.size:
@@ -69,14 +71,19 @@ def _collect_one(model, cfg: Config, name: str, img, every: int, per_frame: int,
 
 
 def collect(model, cfg: Config, images, every: int = 3, per_frame: int = 3000,
-            jobs: int = 2, progress: bool = True) -> dict:
-    """Per method, a list of ``(true TTC, sample of valid smoothed divergences)``."""
+            jobs: int = 2, progress: bool = True, baselines: bool = True,
+            noise: float = 0.0, flicker: float = 0.0) -> dict:
+    """Per method, a list of ``(true TTC, sample of valid smoothed divergences)``; the
+    OpenCV methods' lists empty without ``baselines``.  ``noise``, ``flicker``: the
+    sequences through :func:`~tauflow.model.sequences.sensor_noise` first (sequence
+    ``i`` seeded ``i``)."""
     from joblib import Parallel, delayed
     from tqdm import tqdm
 
     data: dict = {"model": [], "farneback": [], "dis": []}
     with Parallel(n_jobs=jobs, return_as="generator") as par:
-        it = par(delayed(_collect_one)(model, cfg, n, img, every, per_frame, i)
+        it = par(delayed(_collect_one)(model, cfg, n, img, every, per_frame, i, baselines,
+                                       noise, flicker)
                  for i, (n, img) in enumerate(images))
         for _, out in tqdm(it, total=len(images), desc="calibration", unit="seq",
                            disable=not progress):
@@ -85,20 +92,31 @@ def collect(model, cfg: Config, images, every: int = 3, per_frame: int = 3000,
     return data
 
 
+def _in_range(frames: list, cfg: Config) -> list:
+    sel = [(gt, d) for gt, d in frames if cfg.ttc_min <= gt <= cfg.ttc_max]
+    if not sel:
+        raise ValueError("no calibration frames in the table's range")
+    return sel
+
+
+def frame_rms(frames: list, cal: Calibration, cfg: Config) -> float:
+    """RMS of the per-frame global TTC through ``cal`` against the truth, over the
+    frames of :func:`collect` whose true TTC is in the table's range."""
+    e = np.array([_frame_ttc(d, cal, cfg) - gt for gt, d in _in_range(frames, cfg)])
+    e = e[np.isfinite(e)]
+    return float(np.sqrt(np.mean(e**2))) if e.size else float("inf")
+
+
 def fit(frames: list, cfg: Config, latency: float | None = None) -> tuple[Calibration, dict]:
     """Least-squares ``(a, c)`` of the per-frame global TTC over frames with true TTC in
     the table's range; returns the calibration and the RMS before and after."""
     from scipy.optimize import minimize
 
     c = cfg if latency is None else cfg.replace(latency_frames=latency)
-    sel = [(gt, d) for gt, d in frames if cfg.ttc_min <= gt <= cfg.ttc_max]
-    if not sel:
-        raise ValueError("no calibration frames in the table's range")
+    sel = _in_range(frames, cfg)
 
     def rms(cal):
-        e = np.array([_frame_ttc(d, cal, c) - gt for gt, d in sel])
-        e = e[np.isfinite(e)]
-        return float(np.sqrt(np.mean(e**2))) if e.size else float("inf")
+        return frame_rms(sel, cal, c)
 
     res = minimize(lambda p: rms(Calibration(math.exp(p[0]), p[1])), x0=[0.0, 1.0],
                    method="Nelder-Mead", options={"xatol": 1e-4, "fatol": 1e-6})

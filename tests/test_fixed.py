@@ -367,6 +367,34 @@ def test_calibration_fit_recovers_a_known_bias():
     assert info["rms_after"] < 0.3 * info["rms_before"]
 
 
+def test_calibration_frames_with_sensor_noise(monkeypatch):
+    """``collect(noise=, flicker=)`` runs the model on each sequence through
+    ``sensor_noise`` seeded by its index (the validation protocol of ``tauflow ablate
+    --ttc``), and ``frame_rms`` is the error ``fit`` minimises."""
+    from tauflow.model import calibrate
+    from tauflow.model.train import small_forest
+    forest = small_forest()
+    cfg = forest.config.replace(image_size=(48, 64))
+    model = FloatModel(cfg, forest)
+    images = data.validation_images(1, size=cfg.image_size)
+    seen = []
+    real = calibrate.sensor_noise
+    monkeypatch.setattr(calibrate, "sensor_noise",
+                        lambda f, s, k, seed: seen.append((s, k, seed)) or real(f, s, k, seed))
+    noisy = calibrate.collect(model, cfg, images, every=2, jobs=1, progress=False,
+                              baselines=False, noise=4.0, flicker=0.05)
+    assert seen == [(4.0, 0.05, 0)]
+    clean = calibrate.collect(model, cfg, images, every=2, jobs=1, progress=False,
+                              baselines=False)
+    assert seen == [(4.0, 0.05, 0)] and not noisy["farneback"] and not clean["dis"]
+    a, b = dict(noisy["model"]), dict(clean["model"])   # by true TTC (one frame each)
+    both = a.keys() & b.keys()
+    assert len(both) >= 10 and any(not np.array_equal(a[k], b[k]) for k in both)
+    cal, info = calibrate.fit(clean["model"], cfg)
+    assert calibrate.frame_rms(clean["model"], cal, cfg) == info["rms_after"]
+    assert calibrate.frame_rms(clean["model"], calibrate.IDENTITY, cfg) == info["rms_before"]
+
+
 def test_calibrated_lut_matches_the_calibrated_float_ttc():
     from tauflow.model import ttc
     from tauflow.model.ttc import Calibration
