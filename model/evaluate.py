@@ -28,8 +28,8 @@ from .config import Config
 from .data import EVAL_IMAGES, TTC_IMAGES, eval_image, eval_source, nasa_frames
 from .sequences import looming, rotation, sensor_noise, translation, ttc_looming
 
-__all__ = ["PATTERNS", "PAPER", "pattern_levels", "evaluate_flow", "evaluate_ttc",
-           "evaluate_real"]
+__all__ = ["PATTERNS", "PAPER", "pattern_levels", "evaluate_flow", "perpendicular_errors",
+           "evaluate_ttc", "evaluate_real"]
 
 #: Table 1 and Section 3.2 of the paper.
 PAPER = {
@@ -144,6 +144,40 @@ def evaluate_flow(models: dict, cfg: Config, images=EVAL_IMAGES, patterns=PATTER
         per["global"] = {"mae": float(np.mean([per[p]["mae"] for p in patterns]))}
         result["models"][mname] = per
     return result
+
+
+def _perpendicular_one(model, cfg: Config, img, vxs, vys, step: int) -> list:
+    rows, cols = sample_grid(cfg, img.shape, step)
+    out = []
+    for vx in vxs:
+        for vy in vys:
+            seq = translation(img, vx, vy, cfg.nt)
+            ex, _, ok, _ = model.flow_window(seq.frames, rows, cols)
+            e = (ex - vx)[ok]
+            out.append((vx, vy, float(np.abs(e).sum()), float(e.sum()), int(e.size)))
+    return out
+
+
+def perpendicular_errors(model, cfg: Config, images: dict, vxs=(0.0, 3.0, 6.0),
+                         vys=(0.0, 1.5, 3.0, 4.5, 6.0), step: int = 10,
+                         jobs: int = 1) -> list:
+    """The horizontal channel's error against the perpendicular speed: for each
+    translation ``(vx, vy)`` of each image (name -> array), ``|vx_est - vx|`` and
+    ``vx_est - vx`` over the Table 1 sample grid where the channel is valid.  Returns
+    ``[{"vx", "vy", "mae", "bias", "n"}]`` pooled over the images.  (Why 2-D translation
+    is the hardest pattern: the channel's energies are those of the x filters, and a
+    motion across them changes the rows its Gauss window sums.)"""
+    from joblib import Parallel, delayed
+
+    parts = Parallel(n_jobs=jobs)(delayed(_perpendicular_one)(model, cfg, a, vxs, vys, step)
+                                  for a in images.values())
+    out = []
+    for k, (vx, vy, *_) in enumerate(parts[0]):
+        a = sum(p[k][2] for p in parts)
+        b = sum(p[k][3] for p in parts)
+        n = sum(p[k][4] for p in parts)
+        out.append({"vx": vx, "vy": vy, "mae": a / max(n, 1), "bias": b / max(n, 1), "n": n})
+    return out
 
 
 # --- TTC -----------------------------------------------------------------------------
