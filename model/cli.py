@@ -46,8 +46,8 @@ def _positive_int(text: str) -> int:
 
 
 def _noise_arg(kind: str, text: str) -> float:
-    """``--noise`` / ``--flicker``: a number :func:`~.sequences.check_noise` accepts."""
-    from .sequences import check_noise
+    """``--noise`` / ``--flicker``: a number :func:`~.config.check_noise` accepts."""
+    from .config import check_noise
     try:
         v = float(text)
         check_noise(**{kind: v})
@@ -132,8 +132,22 @@ def cmd_eval(args) -> int:
 
     cfg = _config(args)
     out = Path(args.out)
-    if args.what == "flow" and args.noise:
+    if args.what != "ttc" and args.noise:
         raise UsageError("--noise is for `tauflow eval ttc`")
+    if args.what == "perpendicular":
+        from .data import validation_images
+        model = _model(args, cfg)
+        res = evaluate.perpendicular_errors(model, model.cfg,
+                                            dict(validation_images(args.images or 6)),
+                                            jobs=args.jobs)
+        _write_json(out / "perpendicular.json", res)
+        print(f"horizontal channel, {args.images or 6} validation views: |vx_est - vx| "
+              f"(bias) against the perpendicular speed vy")
+        for vx in sorted({r["vx"] for r in res}):
+            print(f"vx {vx:4.1f} | " + " | ".join(
+                f"vy {r['vy']:3.1f}: {r['mae']:.3f} ({r['bias']:+.3f})"
+                for r in res if r["vx"] == vx))
+        return 0
     if args.what == "flow":
         models = {"forest": _model(args, cfg, kind="float"),
                   "forest (fixed)": _model(args, cfg, kind="fixed")}
@@ -210,7 +224,12 @@ ABLATIONS = {
     "square speed distribution (paper)": {"train_speeds": "square"},
     "half the training motions affine": {"train_affine": 0.5},
     "sigma_S = NS/6": {"sigma_s": DEFAULT.ns / 6},
+    "sigma_S = NS (the print; the default until 2026-12-23)": {"sigma_s": None},
     "both channels to the trees": {"cross_channel": True},
+    "clean training frames (the default until 2026-12-23)": {
+        "train_noise": 0.0, "train_flicker": 0.0},
+    "training frames with sensor noise up to sigma 6 (not 3)": {"train_noise": 6.0},
+    "training frames with flicker, no noise": {"train_noise": 0.0},
 }
 
 
@@ -222,6 +241,7 @@ def cmd_ablate(args) -> int:
     from .train import cached_training_set, fit
 
     val = dict(validation_images(args.images))
+    val_ttc = validation_images(args.ttc_images)
     names = args.only or list(ABLATIONS)
     rows = {}
     for name in names:
@@ -235,10 +255,36 @@ def cmd_ablate(args) -> int:
                                      arrays=val)
         rows[name] = {m: {p: r[p]["mae"] for p in list(evaluate.PATTERNS) + ["global"]}
                       for m, r in res["models"].items()}
-        print(f"{name:<36} forest {rows[name]['forest']['global']:.3f}  "
-              f"voting {rows[name]['voting']['global']:.3f}", flush=True)
+        line = (f"{name:<36} forest {rows[name]['forest']['global']:.3f}  "
+                f"voting {rows[name]['voting']['global']:.3f}")
+        if args.ttc:
+            rows[name]["ttc"] = _ablate_ttc(models["forest"], cfg, val_ttc, args)
+            t = rows[name]["ttc"]
+            line += (f"  TTC RMS {t['clean']:.3f} s, sigma {t['noise']:g} and flicker "
+                     f"+-{100 * t['flicker']:g}% {t['noisy']:.3f} s ({t['ratio']:.2f}x)")
+        print(line, flush=True)
         _write_json(Path(args.out) / "ablation.json", rows)  # after each: long runs
     return 0
+
+
+def _ablate_ttc(model, cfg: Config, images, args) -> dict:
+    """The calibration's protocol on validation looming sequences: the table fitted on
+    the clean frames, its per-frame global TTC RMS there and, through the same table,
+    with sensor noise and flicker (the robustness ``tauflow eval ttc --noise`` measures
+    on the evaluation images)."""
+    from . import calibrate
+
+    clean = calibrate.collect(model, cfg, images, jobs=args.jobs, progress=not args.quiet,
+                              baselines=False)["model"]
+    cal, info = calibrate.fit(clean, cfg)
+    noisy = calibrate.collect(model, cfg, images, jobs=args.jobs, progress=not args.quiet,
+                              baselines=False, noise=args.noise,
+                              flicker=args.flicker)["model"]
+    out = {"clean": info["rms_after"], "noisy": calibrate.frame_rms(noisy, cal, cfg),
+           "noise": args.noise, "flicker": args.flicker, "a": cal.a, "c": cal.c,
+           "images": [n for n, _ in images]}
+    out["ratio"] = out["noisy"] / out["clean"]
+    return out
 
 
 # --- bench ---------------------------------------------------------------------------
@@ -395,7 +441,11 @@ def cmd_fixed(args) -> int:
 
         forest = Forest.load(args.forest) if args.forest else load_default(cfg)
         folder = write_image(QuantForest.from_forest(forest, forest.config), args.out)
-        print(f"node memory image -> {folder}")
+        meta = json.loads((folder / "forest.json").read_text())
+        bits, depth, nodes = meta["word_bits"], meta["depth"], sum(meta["n_nodes"])
+        print(f"node memory: {nodes:,} nodes of {bits} bits = {meta['bytes']:,.0f} bytes used "
+              f"({meta['trees']} memories of {depth} words: "
+              f"{meta['trees'] * depth * bits / 8:,.0f} bytes allocated) -> {folder}")
     else:
         from .widths import VARIANTS, run_sweep
 
@@ -458,9 +508,11 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_calibrate)
 
     sp = sub.add_parser("eval", help="the paper's evaluations")
-    sp.add_argument("what", choices=("flow", "ttc"))
+    sp.add_argument("what", choices=("flow", "ttc", "perpendicular"),
+                    help="perpendicular: the horizontal channel's error against the "
+                         "vertical speed, on validation views")
     sp.add_argument("--out", default="build/eval")
-    sp.add_argument("--images", type=int, help="first N images only (flow)")
+    sp.add_argument("--images", type=int, help="first N images only (flow); validation views (perpendicular, default 6)")
     sp.add_argument("--frames", type=int, help="first N frames of each sequence only (ttc)")
     sp.add_argument("--no-baselines", action="store_true", help="skip the OpenCV baselines")
     sp.add_argument("--noise", type=lambda t: _noise_arg("sigma", t), nargs="+", metavar="SIGMA",
@@ -476,6 +528,14 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default="build/eval")
     sp.add_argument("--images", type=int, default=12, help="validation views")
     sp.add_argument("--only", nargs="+", help="variants to run (default: all)")
+    sp.add_argument("--ttc", action="store_true",
+                    help="also the TTC RMS on validation looming sequences, clean and with "
+                         "--noise and --flicker, through a table fitted on the clean ones")
+    sp.add_argument("--ttc-images", type=_positive_int, default=6, help="validation views (--ttc)")
+    sp.add_argument("--noise", type=lambda t: _noise_arg("sigma", t), default=4.0,
+                    metavar="SIGMA", help="--ttc: sensor noise sigma, grey levels (4)")
+    sp.add_argument("--flicker", type=lambda t: _noise_arg("flicker", t), default=0.05,
+                    help="--ttc: brightness flicker fraction (0.05)")
     sp.add_argument("--jobs", type=int, default=2)
     sp.add_argument("--quiet", action="store_true")
     sp.set_defaults(func=cmd_ablate)

@@ -221,6 +221,13 @@ def test_fixed_commands(tmp_path):
     assert r.returncode == 0 and "(all accumulators < 2**47: True)" in r.stdout
     r = run("fixed", "image", "--out", tmp_path / "img")
     assert r.returncode == 0, r.stderr
-    assert len(list((tmp_path / "img").glob("tree_*.hex"))) == DEFAULT.n_trees
+    hexes = sorted((tmp_path / "img").glob("tree_*.hex"))
+    assert len(hexes) == DEFAULT.n_trees
+    # The bytes printed are the words written: each hex line one word of the node word.
+    words = sum(len(h.read_text().splitlines()) for h in hexes)
+    m = re.search(r"node memory: ([\d,]+) nodes of (\d+) bits = ([\d,]+) bytes used", r.stdout)
+    assert m, r.stdout
+    assert int(m[1].replace(",", "")) == words
+    assert int(m[3].replace(",", "")) == round(words * int(m[2]) / 8) <= 85_000
     _one_line_error(run("fixed", "sweep", "--only", "no such variant"))
 
