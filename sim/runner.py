@@ -31,7 +31,8 @@ from .faults import Fault
 
 __all__ = ["ROOT", "BUILD", "TOP", "WAIVERS", "verilog", "toolchain_env", "build", "run",
            "run_stream", "StreamResult", "lint", "load_data", "save_data", "save_result",
-           "fst_available", "SimulationFailed", "CoreRun", "build_core_exe", "run_core_exe"]
+           "fst_available", "top_ports", "SimulationFailed", "CoreRun", "build_core_exe",
+           "run_core_exe"]
 
 #: The project root (holding ``sim/``) and the folder of everything the simulations make.
 ROOT = Path(__file__).resolve().parent.parent
@@ -165,6 +166,26 @@ def _make_jobs() -> int:
     return 1 if os.environ.get("PYTEST_XDIST_WORKER") else 2
 
 
+def _top_header(text: str) -> re.Match:
+    """The header ``module top(<ports>);`` of module :data:`TOP` in Verilog ``text``."""
+    head = re.search(rf"^module {TOP}\((.*?)\);\n", text, re.S | re.M)
+    if head is None:
+        raise ValueError(f"no module {TOP} in the Verilog")
+    return head
+
+
+def top_ports(text: str) -> list[str]:
+    """The port names of module :data:`TOP` in Verilog ``text``, in its header's order."""
+    return [n.strip() for n in _top_header(text).group(1).replace("\n", " ").split(",")]
+
+
+def _ports_vlt(text: str) -> str:
+    """A Verilator configuration file making exactly the top-level ports public (what
+    cocotb reads and drives) when the build runs with ``--no-public-flat-rw``."""
+    return "`verilator_config\n" + "".join(
+        f'public_flat_rw -module "{TOP}" -var "{p}"\n' for p in top_ports(text))
+
+
 def build(component, *, name: str, params: dict | None = None,
           build_args: list[str] = ()) -> Path:
     """Emit ``component``'s Verilog and build it with Verilator into
@@ -175,7 +196,12 @@ def build(component, *, name: str, params: dict | None = None,
     ``build_args`` are extra Verilator options.  Returns the build directory."""
     text = verilog(component)
     waves = _waves()
-    args = ["--x-assign", "unique", "--x-initial", "unique", *_waiver_args(), *build_args]
+    # cocotb's runner builds with --public-flat-rw: every signal of the design reachable
+    # through VPI, which nearly triples the C++ Verilator writes (11.9 MB against 4.3 MB
+    # for the small core) and its compile time.  The cocotb modules of sim/ touch only
+    # the top-level ports, so only those are made public (ports.vlt, :func:`_ports_vlt`).
+    args = ["--x-assign", "unique", "--x-initial", "unique", "--no-public-flat-rw",
+            *_waiver_args(), *build_args]
     if waves:
         args += ["--trace-fst" if fst_available() else "--trace", "--trace-structs"]
     key = json.dumps({"params": params or {}, "args": args, "waves": waves},
@@ -189,6 +215,8 @@ def build(component, *, name: str, params: dict | None = None,
         bdir.mkdir(parents=True, exist_ok=True)
         src = bdir / f"{TOP}.v"
         src.write_text(text)
+        vlt = bdir / "ports.vlt"
+        vlt.write_text(_ports_vlt(text))
         (bdir / "params.json").write_text(key + "\n")
         from cocotb_tools import runner as ctr
         ctr.MAX_PARALLEL_BUILD_JOBS = _make_jobs()
@@ -196,7 +224,8 @@ def build(component, *, name: str, params: dict | None = None,
             r = ctr.get_runner("verilator")
             log = bdir / "build.log"
             try:
-                r.build(sources=[src], hdl_toplevel=TOP, build_dir=bdir, build_args=args,
+                r.build(sources=[src], hdl_toplevel=TOP, build_dir=bdir,
+                        build_args=[*args, str(vlt)],
                         timescale=("1ns", "1ps"), waves=waves, log_file=log)
             except (RuntimeError, SystemExit) as e:
                 tail = "\n".join(log.read_text().splitlines()[-40:]) if log.exists() else ""
@@ -428,10 +457,8 @@ def registered_reset(text: str) -> str:
     the input-combinational region, evaluated again at every ``eval()``; from a
     register it is evaluated once a clock edge.  Fails (``ValueError``) unless the
     module has ``clk`` and ``rst`` inputs and declares its ports one per line."""
-    head = re.search(rf"^module {TOP}\((.*?)\);\n", text, re.S | re.M)
-    if head is None:
-        raise ValueError(f"no module {TOP} in the Verilog")
-    names = [n.strip() for n in head.group(1).replace("\n", " ").split(",")]
+    head = _top_header(text)
+    names = top_ports(text)
     end = text.index("\nendmodule", head.end())
     decls = {}
     for m in re.finditer(r"^  (input|output)( \[\d+:\d+\])? (\S+);$", text[head.end():end], re.M):
@@ -484,6 +511,8 @@ def build_core_exe(component, *, name: str, params: dict | None = None,
         bdir.mkdir(parents=True, exist_ok=True)
         src = bdir / f"{TOP}.v"
         src.write_text(text)
+        vlt = bdir / "ports.vlt"
+        vlt.write_text(_ports_vlt(text))
         (bdir / "params.json").write_text(key + "\n")
         cmd = ["verilator", *args, "-j", str(_make_jobs()), "-Mdir", str(bdir / "obj"),
                "-o", "tb_core", str(src), str(tb), *map(str, extra)]

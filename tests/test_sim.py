@@ -29,6 +29,22 @@ def test_loopback(stall_in, stall_out):
     runner.run(Loopback(), name="loopback", test_module="test_loopback", data=data)
 
 
+def test_build_publishes_only_the_ports():
+    """A cocotb build makes exactly the top module's ports VPI-visible (cocotb's
+    ``--public-flat-rw`` turned off, ``ports.vlt``): the symbol table Verilator writes
+    names those and no internal signal (the old build named 51 entries here)."""
+    text = runner.verilog(Loopback())
+    ports = runner.top_ports(text)
+    assert {"clk", "rst", "i__valid", "o__payload"} <= set(ports)
+    bdir = runner.build(Loopback(), name="loopback")
+    inserted = set()
+    for cpp in bdir.glob("Vtop*.cpp"):
+        inserted |= set(re.findall(r'varInsert\("([^"]+)"', cpp.read_text()))
+    assert inserted == set(ports)
+    with pytest.raises(ValueError, match="no module top"):
+        runner.top_ports(text.replace("module top(", "module other("))
+
+
 def test_loopback_lint():
     runner.lint(Loopback(), name="loopback")
 
