@@ -197,11 +197,17 @@ def build(component, *, name: str, params: dict | None = None,
     text = verilog(component)
     waves = _waves()
     # cocotb's runner builds with --public-flat-rw: every signal of the design reachable
-    # through VPI, which nearly triples the C++ Verilator writes (11.9 MB against 4.3 MB
-    # for the small core) and its compile time.  The cocotb modules of sim/ touch only
-    # the top-level ports, so only those are made public (ports.vlt, :func:`_ports_vlt`).
+    # through VPI, which more than doubles the C++ Verilator writes (11.9 MB against
+    # 4.9 MB for the small core) and its compile time (45.9 s against 18.2 s at -j 1).
+    # The cocotb modules of sim/ touch only the top-level ports, so only those are made
+    # public (--no-public-flat-rw and ports.vlt, :func:`_ports_vlt`).
+    # -fno-merge-cond: Verilator's conditional-merging pass took 56.6 of the 60.1 s that
+    # Verilator spent on the default folded spatial stage, and 5.6 of 8.4 s on the small
+    # core, against 2.5 s and 2.3 s without it; these builds run short cocotb
+    # simulations, the small core's test 18.1 s against 16.6 s with it (2026-12-23).
+    # The Verilator-only testbench (build_core_exe, long runs) keeps every optimisation.
     args = ["--x-assign", "unique", "--x-initial", "unique", "--no-public-flat-rw",
-            *_waiver_args(), *build_args]
+            "-fno-merge-cond", *_waiver_args(), *build_args]
     if waves:
         args += ["--trace-fst" if fst_available() else "--trace", "--trace-structs"]
     key = json.dumps({"params": params or {}, "args": args, "waves": waves},

@@ -155,7 +155,9 @@ def test_core_frame_store_bus_error(op, enabled, resp):
     from tauflow.sim.faults import Fault
     cfg, forest = small_forest()
     h, w = 32, 40
-    frames = frames_of("looming", cfg, 2 * cfg.nt + 2, h, w)
+    # Reads: faults in frames nt - 1 and nt, exact again from 2 nt + 1; a write: a fault
+    # in frame 1, exact again from nt + 2 (below).
+    frames = frames_of("looming", cfg, 2 * cfg.nt + 2 if op == "read" else cfg.nt + 3, h, w)
     n = len(frames)
     build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
     dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
