@@ -12,6 +12,7 @@ See ``sim/README.md`` for examples.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import fcntl
 import functools
@@ -73,11 +74,28 @@ def _waiver_args() -> list[str]:
     return [f"-Wno-{w}" for w in WAIVERS]
 
 
+#: The last few components' Verilog, by object: (component, name) -> text.
+_TEXTS: "collections.OrderedDict[tuple[int, str], tuple[object, str]]" = collections.OrderedDict()
+_TEXTS_KEPT = 8
+
+
 def verilog(component, *, name: str = TOP) -> str:
     """Verilog text of ``component`` with top module ``name`` (no source attributes, so
-    the text, and the build hash, do not change when a comment moves)."""
+    the text, and the build hash, do not change when a comment moves).  Generated once
+    per component object for the last :data:`_TEXTS_KEPT` objects (the small core's
+    takes about 5 s, the full forest's 19 s; a test that builds, lints and simulates the
+    same object converts it once): a component is not changed after it is built."""
+    key = (id(component), name)
+    hit = _TEXTS.get(key)
+    if hit is not None and hit[0] is component:
+        _TEXTS.move_to_end(key)
+        return hit[1]
     from amaranth.back import verilog as back
-    return back.convert(component, name=name, emit_src=False)
+    text = back.convert(component, name=name, emit_src=False)
+    _TEXTS[key] = (component, text)
+    while len(_TEXTS) > _TEXTS_KEPT:
+        _TEXTS.popitem(last=False)
+    return text
 
 
 def _verilator_root() -> Path:

@@ -52,6 +52,22 @@ QUICK = Build(name="quick", temporal_mults=4, spatial_cycles=10, feature_cycles=
               frame_store="onchip")
 
 
+_CORES: dict = {}
+
+
+def core(forest, cfg, w: int, h: int, build: Build):
+    """``Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)``, one object
+    per worker process for the same arguments (the same ``forest`` object): its Verilog
+    is then generated once (:func:`tauflow.sim.runner.verilog`) for all the tests that
+    build, lint or simulate it."""
+    from tauflow.rtl.core import Core
+    key = (id(forest), cfg, w, h, build)
+    if key not in _CORES:
+        _CORES[key] = (forest, Core.from_forest(forest, cfg=cfg, width=w, height=h,
+                                                build=build))
+    return _CORES[key][1]
+
+
 def small_forest():
     """``(cfg, forest)``: :func:`tauflow.model.train.small_forest` and its configuration."""
     forest = train.small_forest()

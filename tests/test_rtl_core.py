@@ -19,14 +19,14 @@ import pytest
 
 from tauflow.model import fixed, train
 from tauflow.model.fixed import FixedModel
-from tauflow.rtl.core import ID, VERSION, Core, out_layout, registers
+from tauflow.rtl.core import ID, VERSION, out_layout, registers
 from tauflow.rtl.framer import FrameError
 from tauflow.rtl.regmap import core_map
 from tauflow.sim import runner
 from tauflow.sim.stalls import STALLS, pattern
 
 from conftest import record_beats, record_count
-from helpers import (QUICK, check_tainted, expected_results, frames_of, got_beats, mend, pack,
+from helpers import (QUICK, check_tainted, core, expected_results, frames_of, got_beats, mend, pack,
                      small_forest)
 
 
@@ -46,7 +46,7 @@ def run_core(cfg, forest, frames, build, *, pause="none", seed=1, threshold=None
     f = build.downsample
     h, w = H // f, W // f
     if dut is None:
-        dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
+        dut = core(forest, cfg, w, h, build)
     off = offsets(cfg, build)
     reads = [0xFC]
     nb = out_layout(cfg, build.debug).size // 8
@@ -160,7 +160,7 @@ def test_core_frame_store_bus_error(op, enabled, resp):
     frames = frames_of("looming", cfg, 2 * cfg.nt + 2 if op == "read" else cfg.nt + 3, h, w)
     n = len(frames)
     build = QUICK.replace(name="quick-ddr", frame_store="ddr", debug=True)
-    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
+    dut = core(forest, cfg, w, h, build)
     axi = dut.signature.members["m_axi"].signature
     read_bytes, write_bytes = DdrHistory.bytes_per_pixel(cfg)
     per_frame = (read_bytes if op == "read" else write_bytes) * h * w // (axi.data_width // 8)
@@ -259,12 +259,11 @@ def test_core_register_map_documented():
 
 def test_core_lint():
     cfg, forest = small_forest()
-    runner.lint(Core.from_forest(forest, cfg=cfg, width=40, height=32,
-                                 build=QUICK.replace(debug=True)), name="core-quick")
+    runner.lint(core(forest, cfg, 40, 32, QUICK.replace(debug=True)), name="core-quick")
 
 
 def core_exe(cfg, forest, build, w, h, name):
-    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
+    dut = core(forest, cfg, w, h, build)
     return runner.build_core_exe(dut, name=name)
 
 
@@ -304,7 +303,7 @@ def test_core_verilator_testbench_c_driver():
     h, w = 32, 40
     frames = frames_of("looming", cfg, cfg.nt + 2, h, w)
     header = regs_files.export(runner.BUILD / f"regs-{cfg.name}", core_map(cfg))["c"].parent
-    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
+    dut = core(forest, cfg, w, h, build)
     exe = runner.build_core_exe(dut, name="core-exe-small-quick-cdriver", driver=header)
     n = len(frames)
     res = runner.run_core_exe(exe, frames, n * h * w, seed=7, run_name="forest-b",
@@ -388,7 +387,7 @@ def test_core_verilator_testbench_faults(seed):
     frames, errors = mend(packets, w, h)
     frames = np.array(frames)
     n = len(frames)
-    dut = Core.from_forest(forest, cfg=cfg, width=w, height=h, build=build)
+    dut = core(forest, cfg, w, h, build)
     bus = dut.signature.members["m_axi"].signature.data_width // 8
     # (the executable from this core: a Core built and never elaborated would warn)
     exe = runner.build_core_exe(dut, name="core-exe-small-quick-ddr")
