@@ -75,7 +75,7 @@ def _waiver_args() -> list[str]:
 
 
 #: The last few components' Verilog, by object: (component, name) -> text.
-_TEXTS: "collections.OrderedDict[tuple[int, str], tuple[object, str]]" = collections.OrderedDict()
+_TEXTS: collections.OrderedDict = collections.OrderedDict()
 _TEXTS_KEPT = 8
 
 
@@ -192,9 +192,13 @@ def _top_header(text: str) -> re.Match:
     return head
 
 
+def _port_names(head: re.Match) -> list[str]:
+    return [n.strip() for n in head.group(1).replace("\n", " ").split(",")]
+
+
 def top_ports(text: str) -> list[str]:
     """The port names of module :data:`TOP` in Verilog ``text``, in its header's order."""
-    return [n.strip() for n in _top_header(text).group(1).replace("\n", " ").split(",")]
+    return _port_names(_top_header(text))
 
 
 def _ports_vlt(text: str) -> str:
@@ -482,7 +486,7 @@ def registered_reset(text: str) -> str:
     register it is evaluated once a clock edge.  Fails (``ValueError``) unless the
     module has ``clk`` and ``rst`` inputs and declares its ports one per line."""
     head = _top_header(text)
-    names = top_ports(text)
+    names = _port_names(head)
     end = text.index("\nendmodule", head.end())
     decls = {}
     for m in re.finditer(r"^  (input|output)( \[\d+:\d+\])? (\S+);$", text[head.end():end], re.M):
@@ -535,8 +539,6 @@ def build_core_exe(component, *, name: str, params: dict | None = None,
         bdir.mkdir(parents=True, exist_ok=True)
         src = bdir / f"{TOP}.v"
         src.write_text(text)
-        vlt = bdir / "ports.vlt"
-        vlt.write_text(_ports_vlt(text))
         (bdir / "params.json").write_text(key + "\n")
         cmd = ["verilator", *args, "-j", str(_make_jobs()), "-Mdir", str(bdir / "obj"),
                "-o", "tb_core", str(src), str(tb), *map(str, extra)]

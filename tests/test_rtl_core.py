@@ -26,8 +26,8 @@ from tauflow.sim import runner
 from tauflow.sim.stalls import STALLS, pattern
 
 from conftest import record_beats, record_count
-from helpers import (QUICK, check_tainted, core, expected_results, frames_of, got_beats, mend, pack,
-                     small_forest)
+from helpers import (QUICK, check_tainted, core, expected_results, frames_of, got_beats, mend,
+                     pack, small_forest)
 
 
 def offsets(cfg, build):
