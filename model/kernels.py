@@ -59,6 +59,11 @@ _LG = (6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e
 _INV_LN2 = 1.4426950408889634
 _MANT = (1 << 52) - 1
 _SQRT2_MANT = 0x6A09E667F3BCD                     # the fraction bits of sqrt(2)
+#: ``e`` in the low bits of a float64 whose exponent is that of ``2**52``: the float is
+#: ``2**52 + e``, so subtracting ``_EXP_OFF`` gives the unbiased exponent exactly (no
+#: int64-to-float conversion, which AVX2 lacks, so the loop stays vectorised)
+_EXP_BITS = 0x4330000000000000
+_EXP_OFF = 4503599627370496.0 + 1023.0
 
 
 @njit(**_OPTS)
@@ -67,15 +72,16 @@ def log2_array(x, out, exps, mants):
     units in the last place of the C library's ``log2`` (fdlibm's ``log`` of the
     fraction, reduced to ``[sqrt(1/2), sqrt(2))``, times ``1/ln 2``, plus the exponent),
     in loops the compiler vectorises.  ``exps``, ``mants``: int64 scratch of
-    ``x``'s size."""
+    ``x``'s size (the exponents kept as float64 bits, ``_EXP_BITS``)."""
     lg1, lg2, lg3, lg4, lg5, lg6, lg7 = _LG
     xi = x.view(np.int64)
     for j in range(x.size):
         b = xi[j]
         big = np.int64((b & _MANT) > _SQRT2_MANT)
-        exps[j] = (b >> 52) - 1023 + big
+        exps[j] = np.int64(_EXP_BITS) + (b >> 52) + big
         mants[j] = ((b & _MANT) | (np.int64(1023) << 52)) - (big << 52)
     m = mants.view(np.float64)
+    ef = exps.view(np.float64)
     for j in range(x.size):
         f = m[j] - 1.0
         s = f / (2.0 + f)
@@ -83,7 +89,7 @@ def log2_array(x, out, exps, mants):
         w = z * z
         r = z * (lg1 + w * (lg3 + w * (lg5 + w * lg7))) + w * (lg2 + w * (lg4 + w * lg6))
         hfsq = 0.5 * f * f
-        out[j] = (f - (hfsq - s * (hfsq + r))) * _INV_LN2 + exps[j]
+        out[j] = (f - (hfsq - s * (hfsq + r))) * _INV_LN2 + (ef[j] - _EXP_OFF)
 
 
 @njit(**_OPTS)

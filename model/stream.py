@@ -23,13 +23,14 @@ stream needs and does each input frame's work once:
   float model also the spatial filters *before* the temporal one (they are linear, act
   on other axes and commute exactly, zero padding included): each input frame's Gauss
   and Gabor bank once, into a ring of its ``2 nfs`` Gabor products, and per output frame
-  only the temporal Gabor of that ring, one product per line.  The fixed model keeps
-  the hardware's order (its roundings do not commute) and stays bit-identical to the
-  NumPy form; the float model differs from it at rounding level (summation order,
-  ``log2`` to two ulp).  Gauss first (``Formats.gauss_first``), the fixed model's
-  rings hold each channel's Gauss of the DoG frames (rounded to ``gauss_dog``) and its
-  temporal outputs go straight to the Gabor pass.  ``fast=False`` is the previous NumPy stream, kept as the
-  baseline of ``tauflow bench`` and a reference of ``tests/test_model_stream.py``.
+  only the temporal Gabor of that ring, one product per ``LINES`` lines.  The fixed
+  model keeps the hardware's order (its roundings do not commute) and stays
+  bit-identical to the NumPy form; the float model differs from it at rounding level
+  (summation order, ``log2`` to two ulp).  Gauss first (``Formats.gauss_first``), the
+  fixed model's rings hold each channel's Gauss of the DoG frames (rounded to
+  ``gauss_dog``) and its temporal outputs go straight to the Gabor pass.
+  ``fast=False`` is the previous NumPy stream, kept as the baseline of ``tauflow
+  bench`` and a reference of ``tests/test_model_stream.py``.
 
 The fixed-point stream computes exactly what :mod:`~tauflow.model.fixed`'s stage
 functions compute: every product is of integers held in float64, every accumulator
@@ -113,6 +114,21 @@ def _left(m: np.ndarray) -> np.ndarray:
 
 
 _scratch = threading.local()
+
+#: Lines per temporal product of the commuted float form: its outputs (about 350 kB a
+#: line at 320 pixels) stay in the cache for the kernel that reads them (measured 4%
+#: faster than a whole block of ``BLOCK`` lines, in ``make bench``'s frames).
+LINES = 8
+
+
+def _buf(name: str, shape) -> np.ndarray:
+    """A per-thread scratch array of ``shape`` (float64), reused from call to call."""
+    n = int(np.prod(shape))
+    b = getattr(_scratch, name, None)
+    if b is None or b.size < n:
+        b = np.empty(n)
+        setattr(_scratch, name, b)
+    return b[:n].reshape(shape)
 
 
 def _integral(v: np.ndarray) -> np.ndarray:
@@ -247,12 +263,16 @@ class _Channel:
 
     def commuted_block(self, j: int) -> None:
         """Commuted float form: lines ``j * BLOCK ..``: the temporal Gabor of the ring's
-        Gabor products, then :meth:`gabor_block`'s energies, features and speed."""
+        Gabor products (``LINES`` lines a product), then :meth:`gabor_block`'s energies,
+        features and speed."""
         b, e = BLOCK, self.eng
         r0, r1 = j * b, min(self.n1, j * b + b)
-        nr, nf2 = r1 - r0, 2 * e.nfs
-        p = np.matmul(e.perm, self.ring[r0:r1].reshape(nr, e.nt, -1))   # (nr, S, nf2 * n2)
-        self._gabor_kernel(p.reshape(nr, e.S, nf2, self.n2), r0, r1)
+        nf2 = 2 * e.nfs
+        for a in range(r0, r1, LINES):
+            z = min(r1, a + LINES)
+            p = _buf("temporal", (z - a, e.S, nf2 * self.n2))
+            np.matmul(e.perm, self.ring[a:z].reshape(z - a, e.nt, -1), out=p)
+            self._gabor_kernel(p.reshape(z - a, e.S, nf2, self.n2), a, z)
 
     def interior(self) -> np.ndarray:
         return self.t[:, :, self.r:self.r + self.n2]
