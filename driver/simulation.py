@@ -10,8 +10,9 @@ __all__ = ["AxiLiteSim"]
 
 class AxiLiteSim:
     """Register accesses through an ``AxiLiteMaster`` (``master``) on the core's
-    ``s_axil``; :meth:`idle` waits ``poll_cycles`` cycles of ``clock``, :meth:`wait_irq`
-    as long or until the core's ``irq`` (a handle, if given) is high.  A response other
+    ``s_axil``; :meth:`idle` waits ``poll_cycles`` cycles of ``clock``; :meth:`wait_irq`
+    returns at once while the core's ``irq`` (a handle, if given) is high, else at its
+    rising edge (without the handle: after ``poll_cycles`` cycles).  A response other
     than OKAY raises :class:`~tauflow.driver.BusError`."""
 
     def __init__(self, master, clock, *, irq=None, poll_cycles: int = 64):
@@ -34,8 +35,8 @@ class AxiLiteSim:
         await ClockCycles(self.clock, self.poll_cycles)
 
     async def wait_irq(self) -> None:
-        from cocotb.triggers import RisingEdge
-        for _ in range(self.poll_cycles):
-            if self.irq is not None and self.irq.value:
-                return
-            await RisingEdge(self.clock)
+        from cocotb.triggers import ClockCycles, RisingEdge
+        if self.irq is None:
+            await ClockCycles(self.clock, self.poll_cycles)
+        elif not self.irq.value:
+            await RisingEdge(self.irq)      # no per-cycle wake-ups while the line is low

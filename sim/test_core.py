@@ -20,8 +20,9 @@ tree) and commits; done once that packet has been taken), ``irq`` (optional: int
 causes the driver enables before the video; an interrupt handler then waits for
 ``irq``, records and clears the pending causes), ``packets`` (optional: the lines to
 send, ``[pixels, sof]``, instead of ``frames``'), ``reset_at`` (optional: reset after
-that many packets, then send the rest), ``ram_bytes`` (0: no ``m_axi`` port).  Each line is sent as one AXI4-Stream
-packet (``tlast`` on its last pixel), ``tuser`` on the first pixel of each frame.
+that many packets, then send the rest), ``ram_bytes`` (0: no ``m_axi`` port).  Each
+line is sent as one AXI4-Stream packet (``tlast`` on its last pixel), ``tuser`` on the
+first pixel of each frame.
 ``faults`` (optional, with ``ram_bytes``): error responses of the RAM
 (:mod:`tauflow.sim.faults` spec strings).  After the last result: ``clear_status``
 (optional: STATUS fields the driver clears, then reads STATUS again), ``irq_after``
@@ -35,8 +36,8 @@ Result (:func:`~tauflow.sim.runner.save_result`): ``beats`` (hex, one per result
 interrupt served: the cycle and the enabled causes pending),
 ``line_cycles`` (the cycle each result line arrived), ``resps`` (``[op, offset, resp]``
 of the traffic while streaming), ``irq_edges`` (``[cycle, level]`` of every change of
-``irq``, sampled each cycle), ``end_cycle`` (the cycle the checks after the last result
-began), ``fault_hits`` (the RAM's beats answered with an error,
+``irq``, sampled at the falling clock edge after it changes), ``end_cycle`` (the cycle
+the checks after the last result began), ``fault_hits`` (the RAM's beats answered with an error,
 :attr:`~tauflow.sim.faults.FaultyMemory.hits`), and in ``driver`` also ``irq_pending``,
 ``status_cleared`` (with ``clear_status``) and ``irq_after`` (``irq`` once enabled,
 ``irq`` once cleared, IRQ_PENDING then).
@@ -48,6 +49,7 @@ import warnings
 
 import cocotb
 from cocotb.triggers import ClockCycles, FallingEdge, RisingEdge
+from cocotb.utils import get_sim_time
 from cocotbext.axi import (AxiBus, AxiLiteBus, AxiLiteMaster, AxiRam, AxiStreamBus,
                            AxiStreamFrame, AxiStreamSink, AxiStreamSource)
 
@@ -79,6 +81,8 @@ ROLES = {"long": ("random", "long", "random"),
 #: Cycles after a register write that changes ``irq`` before sampling it: the write's
 #: response, then the registered ``irq`` (rtl/core.py), with margin.
 IRQ_SETTLE = 8
+#: The clock period (ns).
+PERIOD_NS = 10
 
 
 def pauses(kind: str, seed: int):
@@ -89,13 +93,18 @@ def pauses(kind: str, seed: int):
 class TB:
     def __init__(self, dut, d):
         self.dut, self.d = dut, d
-        self.cycle = 0
+        self._t0 = 0
         self.irq_edges = []
         self.faults = None
 
+    @property
+    def cycle(self) -> int:
+        """Rising edges since the end of the reset (the one ending it is cycle 0)."""
+        return (get_sim_time("ns") - self._t0) // PERIOD_NS
+
     async def start(self):
-        await clock_reset(self.dut)
-        cocotb.start_soon(self._count())
+        await clock_reset(self.dut, period_ns=PERIOD_NS)
+        self._t0 = get_sim_time("ns")
         cocotb.start_soon(self._watch_irq())
         dut, d = self.dut, self.d
         self.src = AxiStreamSource(AxiStreamBus.from_prefix(dut, "s_axis", bus_separator="__"),
@@ -125,14 +134,10 @@ class TB:
                     ch.set_pause_generator(pauses(mem, s + 2 + (0 if mem == "silent-memory"
                                                                else k)))
 
-    async def _count(self):
-        while True:
-            await RisingEdge(self.dut.clk)
-            self.cycle += 1
-
     async def _watch_irq(self):
         level = 0
         while True:
+            await self.dut.irq.value_change
             await FallingEdge(self.dut.clk)
             v = int(self.dut.irq.value)
             if v != level:
@@ -206,9 +211,11 @@ async def stream(dut):
     beats, tuser, tlast, cyc = [], [], [], []
     limit = d["timeout_cycles"]
     while len(beats) < d["n_out"]:
-        while tb.sink.empty():
-            await RisingEdge(dut.clk)
-            assert tb.cycle < limit, f"timeout: {len(beats)} of {d['n_out']} result beats"
+        if tb.sink.empty():
+            left = limit - tb.cycle
+            assert left > 0, f"timeout: {len(beats)} of {d['n_out']} result beats"
+            await tb.sink.wait(timeout=left * PERIOD_NS, timeout_unit="ns")
+            assert not tb.sink.empty(), f"timeout: {len(beats)} of {d['n_out']} result beats"
         fr = tb.sink.recv_nowait()
         data = bytes(fr.tdata)
         assert len(data) % nb == 0

@@ -65,6 +65,22 @@ def default_set():
         np.concatenate(okx), np.concatenate(oky)
 
 
+@lru_cache(maxsize=None)
+def forest_set(which: str):
+    """``default_set()`` or ``small_set()``, one per worker process (the same ``qforest``
+    object for every test, so that :func:`forest_dut` can keep its components)."""
+    return default_set() if which == "default" else small_set()
+
+
+@lru_cache(maxsize=None)
+def forest_dut(which: str, walkers: int, lanes: int) -> Forest:
+    """The Forest stage of :func:`forest_set` ``(which)``, one object per worker process
+    for each setting: its Verilog is generated once (:func:`tauflow.sim.runner.verilog`)
+    for every test that builds, lints or simulates it."""
+    cfg, qf, *_ = forest_set(which)
+    return Forest(cfg, qf, walkers=walkers, lanes=lanes)
+
+
 def chain_qforest(cfg) -> QuantForest:
     """``cfg.n_trees`` trees that every input walks to the full depth: a chain of
     ``cfg.max_depth`` splits whose threshold is the largest feature code (always left),
@@ -274,11 +290,11 @@ def run_stream_forest(which, walkers, lanes, stall_in, stall_out, testcase="fore
                       data=None):
     """The cocotb stream test of one build; asserts the measured cycles per pixel (no
     stalls: exactly :func:`forest_cycles`') and returns it."""
-    cfg, qf, fx, fy, okx, oky = default_set() if which == "default" else small_set()
+    cfg, qf, fx, fy, okx, oky = forest_set(which)
     if data is None:
         data = stream_data(cfg, qf, fx, fy, okx, oky, stall_in, stall_out,
                            walkers=walkers, lanes=lanes)
-    out = runner.run(Forest(cfg, qf, walkers=walkers, lanes=lanes),
+    out = runner.run(forest_dut(which, walkers, lanes),
                      name=build_name(which, walkers, lanes), test_module="test_forest",
                      testcase=testcase, data=data)
     res = json.loads((out / "result.json").read_text())
@@ -314,7 +330,7 @@ def test_forest_rewrite(walkers, lanes):
     """Replace one tree through the write port; outputs then match the model with the
     new tree in every lane (every copy of its memory written; on a copy with two walkers
     the write shares the second walker's port)."""
-    cfg, qf, fx, fy, okx, oky = small_set()
+    cfg, qf, fx, fy, okx, oky = forest_set("small")
     rng = np.random.default_rng(99)
     other = random_qforest(cfg, rng)
     t = 2
@@ -346,9 +362,7 @@ def _lint_cases():
 
 @pytest.mark.parametrize("which,walkers,lanes", list(_lint_cases()))
 def test_forest_lint(which, walkers, lanes):
-    cfg, qf, *_ = default_set() if which == "default" else small_set()
-    runner.lint(Forest(cfg, qf, walkers=walkers, lanes=lanes),
-                name=build_name(which, walkers, lanes))
+    runner.lint(forest_dut(which, walkers, lanes), name=build_name(which, walkers, lanes))
 
 
 def test_worst_case_cycles():
