@@ -240,9 +240,10 @@ def test_core_translation_threshold():
     frames = frames_of("translation", cfg, cfg.nt + 1, 32, 40)
     cfg2 = cfg.replace(energy_threshold=cfg.energy_threshold * 300)
     code = fixed.energy_threshold_code(cfg2)
-    res, want, shape, _ = run_core(cfg, forest, frames, QUICK, pause="random", seed=5,
+    build = QUICK.replace(debug=True)
+    res, want, shape, _ = run_core(cfg, forest, frames, build, pause="random", seed=5,
                                    threshold=code, threshold_cfg=cfg2)
-    check(cfg, QUICK, res, want, shape, len(frames))
+    check(cfg, build, res, want, shape, len(frames))
     assert res["driver"]["threshold"] == code
     base, _ = expected_results(cfg, forest, frames, False)
     assert not np.array_equal(base["ttc"], want["ttc"]), "threshold change changed nothing"
@@ -274,9 +275,11 @@ def core_exe(cfg, forest, build, w, h, name):
 def test_core_verilator_testbench(seed, stall):
     """The Verilator-only testbench (``sim/tb_core.cpp``, behind the long regression and
     the report's throughput) gives the same beats the model does, without stalls, with
-    its default ``random:p=0.25`` and with a named pattern of :mod:`tauflow.sim.stalls`."""
+    its default ``random:p=0.25`` and with a named pattern of :mod:`tauflow.sim.stalls`;
+    on the production build (no debug fields in the result beats: the only test of
+    that layout in ``make test``, the cocotb ones all use the debug build)."""
     cfg, forest = small_forest()
-    build = QUICK.replace(debug=True)
+    build = QUICK
     frames = frames_of("looming", cfg, cfg.nt + 2, 32, 40)
     exe = core_exe(cfg, forest, build, 40, 32, "core-exe-small-quick")
     n = len(frames)
