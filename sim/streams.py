@@ -26,7 +26,8 @@ from cocotb.utils import get_sim_time
 from .payload import Codec
 from .stalls import STALLS, Pattern, pattern
 
-__all__ = ["Codec", "Stall", "StreamSource", "StreamSink", "clock_reset", "STALLS"]
+__all__ = ["Codec", "Stall", "StreamSource", "StreamSink", "clock_reset", "STALLS",
+           "PERIOD_NS"]
 
 
 class Stall:
@@ -78,7 +79,11 @@ class Stall:
         raise ValueError(f"unknown stall pattern {name!r} (one of {STALLS})")
 
 
-async def clock_reset(dut, *, period_ns: int = 10, cycles: int = 2) -> Clock:
+#: The clock period (ns) of the cocotb benches.
+PERIOD_NS = 10
+
+
+async def clock_reset(dut, *, period_ns: int = PERIOD_NS, cycles: int = 2) -> Clock:
     """Start the clock on ``dut.clk`` and hold ``dut.rst`` for ``cycles`` cycles."""
     clock = Clock(dut.clk, period_ns, unit="ns")
     clock.start()
@@ -116,7 +121,7 @@ class StreamSource(_Port):
     """
 
     def __init__(self, dut, prefix: str, layout, *, stall: Stall | None = None,
-                 period_ns: int = 10):
+                 period_ns: int = PERIOD_NS):
         super().__init__(dut, prefix, layout, stall, period_ns)
         self.queue: deque = deque()
         self.cycles: list[int] = []
@@ -169,7 +174,7 @@ class StreamSink(_Port):
     """
 
     def __init__(self, dut, prefix: str, layout, *, stall: Stall | None = None,
-                 period_ns: int = 10):
+                 period_ns: int = PERIOD_NS):
         super().__init__(dut, prefix, layout, stall, period_ns)
         self.beats: list = []
         self.cycles: list[int] = []

@@ -37,8 +37,8 @@ interrupt served: the cycle and the enabled causes pending),
 ``line_cycles`` (the cycle each result line arrived), ``resps`` (``[op, offset, resp]``
 of the traffic while streaming), ``irq_edges`` (``[cycle, level]`` of every change of
 ``irq``, sampled at the falling clock edge after it changes), ``end_cycle`` (the cycle
-the checks after the last result began), ``fault_hits`` (the RAM's beats answered with an error,
-:attr:`~tauflow.sim.faults.FaultyMemory.hits`), and in ``driver`` also ``irq_pending``,
+the checks after the last result began), ``fault_hits`` (the RAM's beats answered with
+an error, :attr:`~tauflow.sim.faults.FaultyMemory.hits`), and in ``driver`` also ``irq_pending``,
 ``status_cleared`` (with ``clear_status``) and ``irq_after`` (``irq`` once enabled,
 ``irq`` once cleared, IRQ_PENDING then).
 """
@@ -59,7 +59,7 @@ from tauflow.model.config import Config
 from tauflow.sim.faults import FaultyMemory
 from tauflow.sim.runner import load_data, save_result
 from tauflow.sim.stalls import pattern
-from tauflow.sim.streams import clock_reset
+from tauflow.sim.streams import PERIOD_NS, clock_reset
 
 warnings.filterwarnings("error", module=r"tauflow\.")
 
@@ -81,8 +81,6 @@ ROLES = {"long": ("random", "long", "random"),
 #: Cycles after a register write that changes ``irq`` before sampling it: the write's
 #: response, then the registered ``irq`` (rtl/core.py), with margin.
 IRQ_SETTLE = 8
-#: The clock period (ns).
-PERIOD_NS = 10
 
 
 def pauses(kind: str, seed: int):
@@ -103,7 +101,7 @@ class TB:
         return (get_sim_time("ns") - self._t0) // PERIOD_NS
 
     async def start(self):
-        await clock_reset(self.dut, period_ns=PERIOD_NS)
+        await clock_reset(self.dut)
         self._t0 = get_sim_time("ns")
         cocotb.start_soon(self._watch_irq())
         dut, d = self.dut, self.d

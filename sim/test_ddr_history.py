@@ -36,7 +36,7 @@ from tauflow.model.config import DEFAULT, small_config
 from tauflow.rtl.layouts import dog_layout, history_layout
 from tauflow.sim.faults import Fault, FaultyMemory
 from tauflow.sim.runner import load_data, save_result
-from tauflow.sim.streams import Stall, StreamSink, StreamSource
+from tauflow.sim.streams import PERIOD_NS, Stall, StreamSink, StreamSource
 
 CONFIGS = {"default": lambda: DEFAULT, "small": small_config}
 
@@ -74,7 +74,7 @@ class TB:
         self.dut = dut
         self.d = d
         self.cfg = CONFIGS[d["config"]]()
-        self.period_ns = 10
+        self.period_ns = PERIOD_NS
         self.violations: list[str] = []
         self.waits = 0      # cycles a master's valid waited for ready (the check's reach)
         self.errors = 0     # cycles error was high
