@@ -12,8 +12,9 @@ class AxiLiteSim:
     """Register accesses through an ``AxiLiteMaster`` (``master``) on the core's
     ``s_axil``; :meth:`idle` waits ``poll_cycles`` cycles of ``clock``; :meth:`wait_irq`
     returns at once while the core's ``irq`` (a handle, if given) is high, else at its
-    rising edge (without the handle: after ``poll_cycles`` cycles).  A response other
-    than OKAY raises :class:`~tauflow.driver.BusError`."""
+    rising edge, as an interrupt handler would (no time limit then: wrap the driver call
+    in cocotb's ``with_timeout`` for one); without the handle, after ``poll_cycles``
+    cycles.  A response other than OKAY raises :class:`~tauflow.driver.BusError`."""
 
     def __init__(self, master, clock, *, irq=None, poll_cycles: int = 64):
         self.master, self.clock, self.poll_cycles = master, clock, poll_cycles
