@@ -97,37 +97,43 @@ class CompiledTrees:
         self.feat, self.thr, self.right = feat.ravel(), thr.ravel(), nxt.ravel()
         self._values = (None, None)
 
-    def _x(self, x: np.ndarray) -> np.ndarray:
-        x = np.ascontiguousarray(x, dtype=np.float32)
-        if x.ndim != 2 or x.shape[1] < self.n_features:
-            raise ValueError(f"features: expected (n, {self.n_features}), got {x.shape}")
-        return x
+    def _x(self, x: np.ndarray, by_feature: bool) -> np.ndarray:
+        """``x`` as the walk reads it: float32 ``(features, n)``, C order."""
+        x = np.asarray(x)
+        if x.ndim != 2 or x.shape[0 if by_feature else 1] < self.n_features:
+            want = f"({self.n_features}, n)" if by_feature else f"(n, {self.n_features})"
+            raise ValueError(f"features: expected {want}, got {x.shape}")
+        return np.ascontiguousarray(x if by_feature else x.T, dtype=np.float32)
 
-    def apply(self, x: np.ndarray) -> np.ndarray:
-        """``(T, n)`` leaf node of each tree for the rows of ``x`` ``(n, features)``."""
+    def apply(self, x: np.ndarray, by_feature: bool = False) -> np.ndarray:
+        """``(T, n)`` leaf node of each tree for the rows of ``x`` ``(n, features)``
+        (``by_feature``: for the columns of ``x`` ``(features, n)``, the layout the walk
+        reads, taken without a copy when float32 and C-ordered)."""
         from .kernels import forest_walk
 
-        x = self._x(x)
-        node = np.zeros((len(self.order), x.shape[0]), dtype=np.int64)
-        if x.shape[0]:
+        x = self._x(x, by_feature)
+        node = np.zeros((len(self.order), x.shape[1]), dtype=np.int64)
+        if x.shape[1]:
             forest_walk(x, self.feat, self.thr, self.right, self.size, node)
         return np.take_along_axis(self.order, node, axis=1)
 
-    def leaf_sum(self, x: np.ndarray, value: np.ndarray) -> np.ndarray:
+    def leaf_sum(self, x: np.ndarray, value: np.ndarray, by_feature: bool = False
+                 ) -> np.ndarray:
         """``(n,)`` sum over the trees, in tree order, of ``value[t, leaf]`` (``value``
         ``(T, N)``: float64 leaf values or integer leaf codes; the sum has its dtype) at
-        the leaf each tree reaches for the rows of ``x``: :meth:`apply` followed by the
-        gather and ``sum(axis=0)``, bit for bit (NumPy adds the rows of a ``(T, n)``
-        array in order), without the ``(T, n)`` arrays."""
+        the leaf each tree reaches for the rows of ``x`` (``by_feature``: columns, as
+        :meth:`apply`): :meth:`apply` followed by the gather and ``sum(axis=0)``, bit for
+        bit (NumPy adds the rows of a ``(T, n)`` array in order), without the ``(T, n)``
+        arrays."""
         from .kernels import forest_sum
 
         key, flat = self._values
         if key is not value:                   # one tuple: safe for two threads at once
             flat = np.take_along_axis(value, self.order, axis=1).ravel()
             self._values = (value, flat)
-        x = self._x(x)
-        out = np.zeros(x.shape[0], dtype=value.dtype)
-        if x.shape[0]:
+        x = self._x(x, by_feature)
+        out = np.zeros(x.shape[1], dtype=value.dtype)
+        if x.shape[1]:
             forest_sum(x, self.feat, self.thr, self.right, self.size, flat, out)
         return out
 
@@ -250,10 +256,11 @@ class Forest:
         """The trees for the compiled walk (:class:`CompiledTrees`; built once per forest)."""
         return CompiledTrees.of(self)
 
-    def predict_fast(self, x: np.ndarray) -> np.ndarray:
-        """:meth:`predict`, bit for bit, by the compiled walk: the
-        leaves summed in tree order, then divided by the tree count, as ``mean(axis=0)``."""
-        return self.compiled().leaf_sum(x, self.value) / self.n_trees
+    def predict_fast(self, x: np.ndarray, by_feature: bool = False) -> np.ndarray:
+        """:meth:`predict`, bit for bit, by the compiled walk: the leaves summed in tree
+        order, then divided by the tree count, as ``mean(axis=0)`` (``by_feature``: ``x``
+        is ``(features, n)``, :meth:`CompiledTrees.apply`)."""
+        return self.compiled().leaf_sum(x, self.value, by_feature) / self.n_trees
 
     # --- conversion and files ------------------------------------------------------
     @classmethod

@@ -2,9 +2,12 @@
 
 One pass per pixel replaces the NumPy form's dozen whole-block passes (each combination
 of the four real Gabor products, its rounding, its square, the sum, the ``log2``, the
-clip), so a block's products are read once and its features written once, pixel-major
-(the layout the forest walk reads).  Each kernel computes exactly what the NumPy form
-in :mod:`~tauflow.model.stream` computes, operation for operation, in the same order:
+clip), so a block's products are read once and its features written once,
+feature-major: the layout the forest walk reads.  Each feature's values of a line's
+pixels lie side by side, written as whole runs, and the neighbouring pixels a tree walks
+one after the other, which mostly take the same branches, read the same cache lines.
+Each kernel computes exactly what the NumPy form in :mod:`~tauflow.model.stream`
+computes, operation for operation, in the same order:
 
 * float model: ``(rr - ii)^2 + (ri + ir)^2`` (``+fT``) and ``(rr + ii)^2 + (ir - ri)^2``
   (``-fT``), the total summed feature by feature in feature order (NumPy's reduction
@@ -34,9 +37,6 @@ from numba import njit
 
 __all__ = ["energy_features_float", "energy_features_fixed", "round_sat_checked", "log2_array",
            "forest_walk", "forest_sum"]
-
-#: pixels per tile of the feature-major to pixel-major copy of the forest inputs
-_TILE = 32
 
 _OPTS = dict(nogil=True, cache=True, boundscheck=False, fastmath=False, error_model="numpy")
 
@@ -112,8 +112,9 @@ def energy_features_float(p, nr, n2, c, raw, opponent, raw_scale, x, total, en, 
     """Float energies and forest inputs of ``nr x n2`` pixels, a line at a time.
 
     ``p`` ``(nr, 2c+1, 2 nfs, n2)`` (C order): the Gabor products (signal: real parts
-    ``0..c``, imaginary ``c+1..2c``; filter: ``gr`` of each fS, then ``gi``); ``x`` ``(nr * n2,
-    >= n_own)`` float32 forest inputs out; ``total`` ``(nr * n2,)`` channel totals out;
+    ``0..c``, imaginary ``c+1..2c``; filter: ``gr`` of each fS, then ``gi``); ``x`` ``(>= n_own,
+    nr * n2)`` float32 forest inputs out (feature-major: pixel ``(i, j)`` at column
+    ``i * n2 + j``); ``total`` ``(nr * n2,)`` channel totals out;
     ``en`` ``(2c+1, nfs, nr, n2)`` energies out when ``keep``.  ``log2`` by
     :func:`log2_array` (the NumPy form's ``np.log2`` to a few ulp)."""
     n = p.shape[2] // 2
@@ -148,9 +149,9 @@ def energy_features_float(p, nr, n2, c, raw, opponent, raw_scale, x, total, en, 
         q0 = i * n2
         _line_total(e, t, total, q0, n2, nf, keep, en, i, n)
         if raw:
-            for j in range(n2):
-                for f in range(nf):
-                    x[q0 + j, f] = e[f, j] * raw_scale
+            for f in range(nf):
+                for j in range(n2):
+                    x[f, q0 + j] = e[f, j] * raw_scale
         if opponent or not raw:
             for j in range(nf * n2):
                 lg1[j] = max(e1[j], tiny)
@@ -159,20 +160,17 @@ def energy_features_float(p, nr, n2, c, raw, opponent, raw_scale, x, total, en, 
             for j in range(n2):
                 lt[j] = max(t[j], tiny)
             log2_array(lt, lt, ex, mt)
-        # pixel-major forest inputs from feature-major logs, _TILE pixels at a time (the
-        # tile's rows of x stay in the first-level cache while each feature is written)
-        for j0 in range(0, n2, _TILE):
-            j1 = min(j0 + _TILE, n2)
-            if not raw:
-                for f in range(nf):
-                    for j in range(j0, j1):
-                        x[q0 + j, f] = lg[f, j] - lt[j]
-            if opponent:
-                for k in range(c):
-                    for s in range(n):
-                        a, b = (c + 1 + k) * n + s, (c - 1 - k) * n + s
-                        for j in range(j0, j1):
-                            x[q0 + j, nf + k * n + s] = lg[a, j] - lg[b, j]
+        # forest inputs, feature-major: each feature's line of pixels in one run
+        if not raw:
+            for f in range(nf):
+                for j in range(n2):
+                    x[f, q0 + j] = lg[f, j] - lt[j]
+        if opponent:
+            for k in range(c):
+                for s in range(n):
+                    a, b = (c + 1 + k) * n + s, (c - 1 - k) * n + s
+                    for j in range(n2):
+                        x[nf + k * n + s, q0 + j] = lg[a, j] - lg[b, j]
 
 
 @njit(**_OPTS)
@@ -231,22 +229,21 @@ def energy_features_fixed(p, nr, n2, c, raw, opponent, half, scale, s_lo, s_hi,
                 for j in range(n2):
                     lg[f, j] = _log2_code(e[f, j], mantissa, table)
         if raw:
-            for j in range(n2):
-                for f in range(nf):
-                    x[q0 + j, f] = min(max(np.floor(e[f, j] * raw_scale), f_lo), f_hi)
+            for f in range(nf):
+                for j in range(n2):
+                    x[f, q0 + j] = min(max(np.floor(e[f, j] * raw_scale), f_lo), f_hi)
         else:
             for j in range(n2):
                 lt[j] = _log2_code(t[j], mantissa, table)
-            for j in range(n2):
-                for f in range(nf):
-                    x[q0 + j, f] = min(max(lg[f, j] - lt[j], f_lo), f_hi)
+            for f in range(nf):
+                for j in range(n2):
+                    x[f, q0 + j] = min(max(lg[f, j] - lt[j], f_lo), f_hi)
         if opponent:
-            for j in range(n2):
-                for k in range(c):
-                    for s in range(n):
-                        x[q0 + j, nf + k * n + s] = min(max(
-                            lg[(c + 1 + k) * n + s, j] - lg[(c - 1 - k) * n + s, j],
-                            f_lo), f_hi)
+            for k in range(c):
+                for s in range(n):
+                    a, b = (c + 1 + k) * n + s, (c - 1 - k) * n + s
+                    for j in range(n2):
+                        x[nf + k * n + s, q0 + j] = min(max(lg[a, j] - lg[b, j], f_lo), f_hi)
     return True
 
 
@@ -266,12 +263,12 @@ def round_sat_checked(v, half, scale, lo, hi):
 
 @njit(**_OPTS)
 def _leaf(x, j, feat, thr, right, b):
-    """Pre-order position (from ``b``, the tree's first node) of the leaf row ``j`` of
-    ``x`` reaches: left (the next node) when ``x[j, feat] <= thr``, else ``right``."""
+    """Pre-order position (from ``b``, the tree's first node) of the leaf column ``j`` of
+    ``x`` reaches: left (the next node) when ``x[feat, j] <= thr``, else ``right``."""
     i = b
     f = feat[i]
     while f >= 0:
-        if x[j, f] <= thr[i]:
+        if x[f, j] <= thr[i]:
             i += 1
         else:
             i = b + right[i]
@@ -281,14 +278,15 @@ def _leaf(x, j, feat, thr, right, b):
 
 @njit(**_OPTS)
 def forest_walk(x, feat, thr, right, size, node):
-    """``node[t, j]``: the pre-order position of the leaf tree ``t`` reaches for row ``j``
-    of ``x`` (float32, C order).  Trees of ``size`` nodes each, flat: ``feat`` (-1 at a
-    leaf), ``thr`` (float32), ``right`` (the right child's position in its tree).  Tree
-    after tree over all rows (neighbouring pixels take the same branches, which the
-    branch predictor learns)."""
+    """``node[t, j]``: the pre-order position of the leaf tree ``t`` reaches for column
+    ``j`` of ``x`` (float32 ``(features, n)``, C order: feature-major, one column a
+    pixel).  Trees of ``size`` nodes each, flat: ``feat`` (-1 at a leaf), ``thr``
+    (float32), ``right`` (the right child's position in its tree).  Tree after tree over
+    all columns (neighbouring pixels take the same branches, which the branch predictor
+    learns, and read the same cache lines)."""
     for t in range(node.shape[0]):
         b = t * size
-        for j in range(x.shape[0]):
+        for j in range(x.shape[1]):
             node[t, j] = _leaf(x, j, feat, thr, right, b) - b
 
 
@@ -298,5 +296,5 @@ def forest_sum(x, feat, thr, right, size, value, out):
     pre-order): :func:`forest_walk`'s leaves summed as they are reached."""
     for t in range(feat.shape[0] // size):
         b = t * size
-        for j in range(x.shape[0]):
+        for j in range(x.shape[1]):
             out[j] += value[_leaf(x, j, feat, thr, right, b)]

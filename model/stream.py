@@ -121,12 +121,12 @@ _scratch = threading.local()
 LINES = 8
 
 
-def _buf(name: str, shape) -> np.ndarray:
-    """A per-thread scratch array of ``shape`` (float64), reused from call to call."""
+def _buf(name: str, shape, dtype=np.float64) -> np.ndarray:
+    """A per-thread scratch array of ``shape`` and ``dtype``, reused from call to call."""
     n = int(np.prod(shape))
     b = getattr(_scratch, name, None)
     if b is None or b.size < n:
-        b = np.empty(n)
+        b = np.empty(n, dtype)
         setattr(_scratch, name, b)
     return b[:n].reshape(shape)
 
@@ -238,8 +238,10 @@ class _Channel:
             #: axis
             self.mid = np.zeros((self.nb1 * b + L - 1, S, self.nb2 * b))
         if eng.fast:
-            #: forest inputs, pixel-major (the compiled kernels' layout)
-            self.featp = np.empty((n1, n2, eng.own), np.float32)
+            #: crossed channels: this channel's forest inputs, kept for the crossed pass
+            #: (feature-major, the compiled kernels' layout); else each block's are scratch
+            self.featc = (np.empty((eng.own, n1, n2), np.float32) if eng.cfg.cross_channel
+                          else None)
         else:
             self.feat = np.empty((eng.own, n1, n2), np.float32)
         self.speed = np.empty((n1, n2), np.int64 if eng.fixed else np.float64)
@@ -318,19 +320,21 @@ class _Channel:
         total = e.features(en, x)
         self.ok[r0:r1] = (total >= e.thr).reshape(nr, n2)
         if not e.cfg.cross_channel:
-            self.speed[r0:r1] = e.speed(x.T, en).reshape(nr, n2)
+            self.speed[r0:r1] = e.speed(x, en).reshape(nr, n2)
 
     def _gabor_kernel(self, p: np.ndarray, r0: int, r1: int) -> None:
         """:meth:`gabor_block` after the Gabor products ``p`` by the compiled kernels."""
         e, n2, nr = self.eng, self.n2, r1 - r0
-        x = self.featp[r0:r1].reshape(nr * n2, e.own)
+        x = _buf("features", (e.own, nr * n2), np.float32)
         total = np.empty(nr * n2)
         keep = self.energy is not None or e.model.method == "voting"
         en = (self.energy[:, :, r0:r1] if self.energy is not None else
               np.empty((2 * e.c + 1, e.nfs, nr, n2)) if keep else _NO_ENERGY)
         e.kernel(p, nr, n2, x, total, en, keep)
         self.ok[r0:r1] = (total >= e.thr).reshape(nr, n2)
-        if not e.cfg.cross_channel:
+        if e.cfg.cross_channel:
+            self.featc[:, r0:r1] = x.reshape(e.own, nr, n2)
+        else:
             self.speed[r0:r1] = e.speed(x, en.reshape(e.nf, -1) if keep else None
                                         ).reshape(nr, n2)
 
@@ -566,36 +570,32 @@ class _Engine:
         return total
 
     def speed(self, x: np.ndarray, e: np.ndarray):
-        """Speeds (codes for the fixed model) of the rows of ``x`` ``(n, n_inputs)``
-        (``e``: energies ``(n_features, n)``, for voting)."""
+        """Speeds (codes for the fixed model) of the columns of ``x`` ``(n_inputs, n)``
+        (feature-major; ``e``: energies ``(n_features, n)``, for voting)."""
         m = self.model
         if self.fixed:
             qf = m.qforest
             if self.fast:
-                total = qf.compiled().leaf_sum(x, qf.leaf)
+                total = qf.compiled().leaf_sum(x, qf.leaf, by_feature=True)
             else:
-                node = SklearnTrees.of(qf).apply(x)
+                node = SklearnTrees.of(qf).apply(x.T)
                 total = qf.leaf[np.arange(qf.n_trees)[:, None], node].sum(axis=0)
             return saturate(shift_add(total, m._terms), self.cfg.fx.flow)
         if m.method == "voting":
             return m.vote(e.T)
         f = m.forest
         if self.fast:
-            return f.predict_fast(x)
-        node = SklearnTrees.of(f).apply(x)
+            return f.predict_fast(x, by_feature=True)
+        node = SklearnTrees.of(f).apply(x.T)
         return f.value[np.arange(f.n_trees)[:, None], node].mean(axis=0)
 
     def crossed_block(self, ch: "_Channel", other: "_Channel", j: int) -> None:
         """Speed of lines ``j * BLOCK ..`` of ``ch`` from both channels' features."""
         b = BLOCK
         r0, r1 = j * b, min(ch.n1, j * b + b)
-        if self.fast:
-            x = np.concatenate([ch.featp[r0:r1], other.featp[:, r0:r1].transpose(1, 0, 2)],
-                               axis=-1)
-            ch.speed[r0:r1] = self.speed(x.reshape(-1, x.shape[-1]), None).reshape(r1 - r0, -1)
-            return
-        x = np.concatenate([ch.feat[:, r0:r1], other.feat[:, :, r0:r1].transpose(0, 2, 1)])
-        ch.speed[r0:r1] = self.speed(x.reshape(x.shape[0], -1).T, None).reshape(r1 - r0, -1)
+        f = (ch.featc, other.featc) if self.fast else (ch.feat, other.feat)
+        x = np.concatenate([f[0][:, r0:r1], f[1][:, :, r0:r1].transpose(0, 2, 1)])
+        ch.speed[r0:r1] = self.speed(x.reshape(x.shape[0], -1), None).reshape(r1 - r0, -1)
 
     def flow(self, pool):
         """``(vx, vy, valid_x, valid_y)`` of the rings' window (codes for the fixed model)."""

@@ -129,6 +129,12 @@ def test_compiled_trees_walk_as_the_numpy_walk():
     assert np.array_equal(SklearnTrees.of(forest).apply(x), forest.leaf_index(x))
     assert np.array_equal(forest.predict_fast(x), forest.predict(x))
     assert np.array_equal(forest.compiled().apply(np.asfortranarray(x)), forest.leaf_index(x))
+    # the walk's own layout, feature-major (the streams' forest inputs)
+    xt = np.ascontiguousarray(x.T)
+    assert np.array_equal(forest.compiled().apply(xt, by_feature=True), forest.leaf_index(x))
+    assert np.array_equal(forest.predict_fast(xt, by_feature=True), forest.predict(x))
+    with pytest.raises(ValueError, match="expected"):
+        forest.compiled().apply(x[:50], by_feature=True)   # 50 features, not 100
     # features at the float32s either side of a threshold (the walk's float32 thresholds)
     pick = rng.integers(len(t), size=300)
     thr32 = forest.threshold[t[pick], n[pick]].astype(np.float32)
@@ -148,6 +154,7 @@ def test_compiled_trees_walk_as_the_numpy_walk():
     assert summed.dtype == np.float64 and np.array_equal(summed, gathered.sum(axis=0))
     codes_sum = qf.compiled().leaf_sum(codes, qf.leaf)
     assert codes_sum.dtype == qf.leaf.dtype
+    assert np.array_equal(qf.compiled().leaf_sum(codes.T, qf.leaf, by_feature=True), codes_sum)
     assert np.array_equal(codes_sum, qf.traverse(codes)[0].sum(axis=0))
     assert forest.compiled().leaf_sum(x[:0], forest.value).shape == (0,)
     assert SklearnTrees.of(qf).apply(codes).shape == (qf.n_trees, len(codes))
