@@ -261,17 +261,23 @@ def round_sat_checked(v, half, scale, lo, hi):
     return True
 
 
+#: Index type of the walk: unsigned, so that Numba leaves out the negative-index
+#: wraparound (a compare and a select on every load of the walk's dependent chain)
+_U = np.uint64
+
+
 @njit(**_OPTS)
 def _leaf(x, j, feat, thr, right, b):
     """Pre-order position (from ``b``, the tree's first node) of the leaf column ``j`` of
-    ``x`` reaches: left (the next node) when ``x[feat, j] <= thr``, else ``right``."""
+    ``x`` reaches: left (the next node) when ``x[feat, j] <= thr``, else ``right``.
+    ``j``, ``b`` and the result are :data:`_U` (all indices here are non-negative)."""
     i = b
     f = feat[i]
     while f >= 0:
-        if x[f, j] <= thr[i]:
-            i += 1
+        if x[_U(f), j] <= thr[i]:
+            i += _U(1)
         else:
-            i = b + right[i]
+            i = b + _U(right[i])
         f = feat[i]
     return i
 
@@ -285,9 +291,9 @@ def forest_walk(x, feat, thr, right, size, node):
     all columns (neighbouring pixels take the same branches, which the branch predictor
     learns, and read the same cache lines)."""
     for t in range(node.shape[0]):
-        b = t * size
+        b = _U(t * size)
         for j in range(x.shape[1]):
-            node[t, j] = _leaf(x, j, feat, thr, right, b) - b
+            node[t, j] = _leaf(x, _U(j), feat, thr, right, b) - b
 
 
 @njit(**_OPTS)
@@ -295,6 +301,6 @@ def forest_sum(x, feat, thr, right, size, value, out):
     """``out[j] += value[leaf]`` over the trees in order (``value`` flat, in the trees'
     pre-order): :func:`forest_walk`'s leaves summed as they are reached."""
     for t in range(feat.shape[0] // size):
-        b = t * size
+        b = _U(t * size)
         for j in range(x.shape[1]):
-            out[j] += value[_leaf(x, j, feat, thr, right, b)]
+            out[j] += value[_leaf(x, _U(j), feat, thr, right, b)]
