@@ -50,6 +50,11 @@ def _kept(cls, trees, key: str):
     return c
 
 
+#: The deepest trees :meth:`CompiledTrees.leaf_sum` walks in the heap layout (``2**D``
+#: leaves a tree kept; the hardware's trees are at most 11 deep)
+HEAP_DEPTH = 12
+
+
 class CompiledTrees:
     """The trees in flat pre-order arrays, walked by compiled code
     (:func:`~tauflow.model.kernels.forest_walk`, :func:`~tauflow.model.kernels.forest_sum`).
@@ -65,6 +70,13 @@ class CompiledTrees:
     indices (mapped back from pre-order).  Integer feature codes and thresholds below
     ``2**24`` in magnitude (the fixed-point model's 24-bit words) are exact in float32
     and float64, so the same walk serves :class:`~tauflow.model.nodemem.QuantForest`.
+
+    :meth:`leaf_sum` walks a second layout when no tree is deeper than
+    :data:`HEAP_DEPTH`: every tree as a complete binary tree of the deepest tree's
+    depth ``D`` (heap order; below a shallower leaf, padding nodes whose subtrees all end
+    in copies of it), walked without branches
+    (:func:`~tauflow.model.kernels.forest_sum_heap`): the same leaves, ``2**D - 1``
+    nodes and ``2**D`` leaves a tree.
     """
 
     @classmethod
@@ -95,7 +107,35 @@ class CompiledTrees:
                                   0)
             nxt[t, :n] = np.where(split, pos[np.maximum(np.asarray(right[t])[order], 0)], 0)
         self.feat, self.thr, self.right = feat.ravel(), thr.ravel(), nxt.ravel()
-        self._values = (None, None)
+        self.heap = self._heap(feat, thr, nxt)
+        self._values = (None, None, None)
+
+    @staticmethod
+    def _heap(feat, thr, nxt):
+        """``(depth, feature, threshold, leaf)`` of the heap layout (``leaf[t, k]``: the
+        pre-order position of tree ``t``'s ``k``-th leaf from the left), or None when a
+        tree is deeper than :data:`HEAP_DEPTH`."""
+        T = feat.shape[0]
+        pos = np.zeros((T, 1), np.int64)              # the pre-order nodes of one level
+        rows = np.arange(T)[:, None]
+        hf, ht = [], []
+        depth = 0
+        while (feat[rows, pos] >= 0).any():
+            if depth == HEAP_DEPTH:
+                return None
+            f = feat[rows, pos]
+            split = f >= 0
+            hf.append(np.where(split, f, 0))
+            ht.append(np.where(split, thr[rows, pos], np.float32(np.inf)))
+            # children side by side: left (the next node), right; a leaf stays itself
+            pos = np.stack([np.where(split, pos + 1, pos), np.where(split, nxt[rows, pos], pos)],
+                           axis=-1).reshape(T, -1)
+            depth += 1
+        if depth == 0:
+            return None
+        ftype = np.uint8 if feat.max() < 256 else np.uint16
+        return (depth, np.ascontiguousarray(np.concatenate(hf, axis=1), ftype),
+                np.ascontiguousarray(np.concatenate(ht, axis=1), np.float32), pos)
 
     def _x(self, x: np.ndarray, by_feature: bool) -> np.ndarray:
         """``x`` as the walk reads it: float32 ``(features, n)``, C order."""
@@ -125,16 +165,24 @@ class CompiledTrees:
         :meth:`apply`): :meth:`apply` followed by the gather and ``sum(axis=0)``, bit for
         bit (NumPy adds the rows of a ``(T, n)`` array in order), without the ``(T, n)``
         arrays."""
-        from .kernels import forest_sum
+        from .kernels import forest_sum, forest_sum_heap
 
-        key, flat = self._values
+        key, flat, heap = self._values
         if key is not value:                   # one tuple: safe for two threads at once
-            flat = np.take_along_axis(value, self.order, axis=1).ravel()
-            self._values = (value, flat)
+            pre = np.take_along_axis(value, self.order, axis=1)
+            flat = pre.ravel()
+            heap = None if self.heap is None else np.ascontiguousarray(
+                np.take_along_axis(pre, self.heap[3], axis=1))
+            self._values = (value, flat, heap)
         x = self._x(x, by_feature)
         out = np.zeros(x.shape[1], dtype=value.dtype)
-        if x.shape[1]:
+        if not x.shape[1]:
+            return out
+        if heap is None:
             forest_sum(x, self.feat, self.thr, self.right, self.size, flat, out)
+        else:
+            depth, feat, thr, _ = self.heap
+            forest_sum_heap(x, feat, thr, depth, heap, out)
         return out
 
 

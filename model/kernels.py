@@ -18,7 +18,8 @@ computes, operation for operation, in the same order:
   ``log2`` of :func:`~tauflow.model.fixedpoint.log2_fixed` (leading one by ``frexp``,
   the mantissa bits truncated, one table), saturated to the feature word.
 
-* the forest walk (:func:`forest_walk`, :func:`forest_sum`): the comparisons of
+* the forest walk (:func:`forest_walk`, :func:`forest_sum`, and without branches on
+  complete trees :func:`forest_sum_heap`): the comparisons of
   :meth:`~tauflow.model.forest.Forest.leaf_index` on the trees of
   :class:`~tauflow.model.forest.CompiledTrees`, the leaves summed tree after tree (the
   order NumPy's ``sum(axis=0)`` over the ``(T, n)`` leaves adds them in, so the mean and
@@ -36,7 +37,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["energy_features_float", "energy_features_fixed", "round_sat_checked", "log2_array",
-           "forest_walk", "forest_sum"]
+           "forest_walk", "forest_sum", "forest_sum_heap"]
 
 _OPTS = dict(nogil=True, cache=True, boundscheck=False, fastmath=False, error_model="numpy")
 
@@ -304,3 +305,63 @@ def forest_sum(x, feat, thr, right, size, value, out):
         b = _U(t * size)
         for j in range(x.shape[1]):
             out[j] += value[_leaf(x, _U(j), feat, thr, right, b)]
+
+
+#: Columns per tile of :func:`forest_sum_heap`: a tile's forest inputs (100 features:
+#: 100 kB) stay in the second-level cache while every tree walks them
+HEAP_TILE = 256
+
+
+@njit(**_OPTS)
+def _heap_leaf(x, j, pf, pt, depth):
+    """Heap position, less ``2**depth - 1``, of the leaf column ``j`` reaches in one tree
+    of :func:`forest_sum_heap`."""
+    i = _U(0)
+    for _ in range(depth):
+        i = _U(2) * i + _U(1) + _U(not (x[_U(pf[i]), j] <= pt[i]))
+    return i - _U((1 << depth) - 1)
+
+
+@njit(**_OPTS)
+def forest_sum_heap(x, feat, thr, depth, value, out):
+    """:func:`forest_sum` (the same leaves, summed in the same order) on the trees as
+    complete binary trees of ``depth`` levels, walked without branches, eight columns
+    side by side (eight independent chains of loads, none waiting on a mispredicted
+    branch), tree after tree over tiles of :data:`HEAP_TILE` columns.
+
+    ``feat``, ``thr`` ``(T, 2**depth - 1)``: tree ``t``'s node ``k`` (heap order: the
+    children of ``k`` at ``2k + 1`` and ``2k + 2``) goes right when
+    ``not x[feat, j] <= thr`` (a NaN feature goes right, as in :func:`_leaf`); below a
+    leaf shallower than ``depth`` the nodes are padding whose subtrees all end in copies
+    of that leaf.  ``value`` ``(T, 2**depth)``: the leaves, left to right."""
+    n = x.shape[1]
+    for a in range(0, n, HEAP_TILE):
+        z = min(n, a + HEAP_TILE)
+        for t in range(feat.shape[0]):
+            pf, pt, pv = feat[t], thr[t], value[t]
+            j = a
+            while j + 8 <= z:          # eight scalars: Numba keeps them in registers
+                i0 = i1 = i2 = i3 = i4 = i5 = i6 = i7 = _U(0)
+                u = _U(j)
+                for _ in range(depth):
+                    i0 = _U(2) * i0 + _U(1) + _U(not (x[_U(pf[i0]), u] <= pt[i0]))
+                    i1 = _U(2) * i1 + _U(1) + _U(not (x[_U(pf[i1]), u + _U(1)] <= pt[i1]))
+                    i2 = _U(2) * i2 + _U(1) + _U(not (x[_U(pf[i2]), u + _U(2)] <= pt[i2]))
+                    i3 = _U(2) * i3 + _U(1) + _U(not (x[_U(pf[i3]), u + _U(3)] <= pt[i3]))
+                    i4 = _U(2) * i4 + _U(1) + _U(not (x[_U(pf[i4]), u + _U(4)] <= pt[i4]))
+                    i5 = _U(2) * i5 + _U(1) + _U(not (x[_U(pf[i5]), u + _U(5)] <= pt[i5]))
+                    i6 = _U(2) * i6 + _U(1) + _U(not (x[_U(pf[i6]), u + _U(6)] <= pt[i6]))
+                    i7 = _U(2) * i7 + _U(1) + _U(not (x[_U(pf[i7]), u + _U(7)] <= pt[i7]))
+                off = _U((1 << depth) - 1)
+                out[u] += pv[i0 - off]
+                out[u + _U(1)] += pv[i1 - off]
+                out[u + _U(2)] += pv[i2 - off]
+                out[u + _U(3)] += pv[i3 - off]
+                out[u + _U(4)] += pv[i4 - off]
+                out[u + _U(5)] += pv[i5 - off]
+                out[u + _U(6)] += pv[i6 - off]
+                out[u + _U(7)] += pv[i7 - off]
+                j += 8
+            while j < z:
+                out[j] += pv[_heap_leaf(x, _U(j), pf, pt, depth)]
+                j += 1

@@ -8,7 +8,8 @@ import pytest
 from tauflow.model import data, energy, fixed, sequences
 from tauflow.model.config import DEFAULT, small_config
 from tauflow.model.fixedpoint import log2_fixed
-from tauflow.model.forest import Forest, ForestError, SklearnTrees, load_default
+from tauflow.model.forest import (HEAP_DEPTH, Forest, ForestError, SklearnTrees,
+                                  load_default)
 from tauflow.model.nodemem import QuantForest
 from tauflow.model.pipeline import FloatModel
 from tauflow.model.stream import (_integral, band_matrix, filter_first, filter_last,
@@ -197,6 +198,55 @@ def test_compiled_trees_renumber_any_node_order():
     looped.left[0, 0] = 0
     with pytest.raises(ForestError, match="not one tree"):
         looped.compiled()
+
+
+def _chain(depth: int, n_features: int):
+    """One tree's node arrays, as ``Forest._from_trees`` takes them (feature, left,
+    right, threshold, value): a chain of ``depth`` splits, each right child a leaf."""
+    n = 2 * depth + 1
+    f, lft, rgt = (np.full(n, -1, np.int16) for _ in range(3))
+    thr, val = np.zeros(n), np.arange(n, dtype=np.float64)
+    for d in range(depth):
+        k = 2 * d
+        f[k], lft[k], rgt[k], thr[k] = d % n_features, k + 2, k + 1, 0.5 * d
+    return f, lft, rgt, thr, val
+
+
+def test_heap_walk_sums_the_pre_order_walks_leaves():
+    """The branch-free walk of complete trees (:func:`forest_sum_heap`, eight columns at
+    once, tiles of 256) sums the leaves the pre-order walk reaches, bit for bit: a column
+    count that is neither a multiple of 8 nor of the tile, NaN features (right), features
+    at a threshold (left), a tree far shallower than the others (its leaves copied down);
+    a tree deeper than HEAP_DEPTH keeps the pre-order walk."""
+    from tauflow.model.kernels import HEAP_TILE
+    forest = load_default(DEFAULT)
+    ct = forest.compiled()
+    assert ct.heap is not None and ct.heap[0] == int(forest.config.max_depth)
+    rng = np.random.default_rng(5)
+    n = 2 * HEAP_TILE + 13
+    x = rng.normal(-5, 3, (n, DEFAULT.n_inputs)).astype(np.float32)
+    x[::7, ::3] = np.nan
+    t, k = np.nonzero(forest.feature >= 0)
+    pick = rng.integers(len(t), size=200)
+    x[np.arange(200) * 2, forest.feature[t[pick], k[pick]]] = forest.threshold[t[pick], k[pick]]
+    gathered = forest.value[np.arange(forest.n_trees)[:, None], forest.leaf_index(x)]
+    for m in (n, 7, 8, 9, HEAP_TILE, HEAP_TILE + 1):
+        assert np.array_equal(ct.leaf_sum(x[:m], forest.value), gathered[:, :m].sum(axis=0))
+    # two default trees and a chain of depth 3 (padded down to the default's depth)
+    default = [tuple(a[i, :forest.n_nodes[i]] for a in (forest.feature, forest.left,
+                                                          forest.right, forest.threshold,
+                                                          forest.value)) for i in (0, 1)]
+    mixed = Forest._from_trees([_chain(3, DEFAULT.n_inputs), *default], forest.config, {})
+    assert mixed.compiled().heap[0] == ct.heap[0]
+    y = np.repeat(np.float32([[0.0, 0.6, 1.2] + [0.0] * (DEFAULT.n_inputs - 3)]), 3, axis=0)
+    y[1, :3], y[2, :3] = [1.0, 0.0, 0.0], [0.0, 0.0, 9.0]
+    for z in (x, y):
+        want = mixed.value[np.arange(3)[:, None], mixed.leaf_index(z)].sum(axis=0)
+        assert np.array_equal(mixed.compiled().leaf_sum(z, mixed.value), want)
+    deep = Forest._from_trees([_chain(HEAP_DEPTH + 1, DEFAULT.n_inputs)], forest.config, {})
+    assert deep.compiled().heap is None
+    z = rng.normal(3, 3, (50, DEFAULT.n_inputs)).astype(np.float32)
+    assert np.array_equal(deep.predict_fast(z), deep.predict(z))
 
 
 # --- the stream against the direct form ------------------------------------------------
