@@ -133,7 +133,7 @@ class CompiledTrees:
             depth += 1
         if depth == 0:
             return None
-        ftype = np.uint8 if feat.max() < 256 else np.uint16
+        ftype = np.min_scalar_type(max(int(feat.max()), 0))      # uint8 for 100 features
         return (depth, np.ascontiguousarray(np.concatenate(hf, axis=1), ftype),
                 np.ascontiguousarray(np.concatenate(ht, axis=1), np.float32), pos)
 
