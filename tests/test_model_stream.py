@@ -214,10 +214,10 @@ def _chain(depth: int, n_features: int):
 
 def test_heap_walk_sums_the_pre_order_walks_leaves():
     """The branch-free walk of complete trees (:func:`forest_sum_heap`, eight columns at
-    once, tiles of 256) sums the leaves the pre-order walk reaches, bit for bit: a column
-    count that is neither a multiple of 8 nor of the tile, NaN features (right), features
-    at a threshold (left), a tree far shallower than the others (its leaves copied down);
-    a tree deeper than HEAP_DEPTH keeps the pre-order walk."""
+    once, tiles of HEAP_TILE) sums the leaves the pre-order walk reaches, bit for bit: a
+    column count that is neither a multiple of 8 nor of the tile, NaN features (right),
+    features at a threshold (left), a tree far shallower than the others (its leaves
+    copied down); a tree deeper than HEAP_DEPTH keeps the pre-order walk."""
     from tauflow.model.kernels import HEAP_TILE
     forest = load_default(DEFAULT)
     ct = forest.compiled()
