@@ -237,13 +237,11 @@ class _Channel:
             #: Gauss outputs (Gauss first: the temporal outputs), padded along the Gabor
             #: axis
             self.mid = np.zeros((self.nb1 * b + L - 1, S, self.nb2 * b))
-        if eng.fast:
-            #: crossed channels: this channel's forest inputs, kept for the crossed pass
-            #: (feature-major, the compiled kernels' layout); else each block's are scratch
-            self.featc = (np.empty((eng.own, n1, n2), np.float32) if eng.cfg.cross_channel
-                          else None)
-        else:
-            self.feat = np.empty((eng.own, n1, n2), np.float32)
+        #: this channel's forest inputs, feature-major (the compiled kernels' layout):
+        #: kept for the NumPy form and, crossed, for the crossed pass; else the compiled
+        #: kernels write each block's into per-thread scratch
+        self.feat = (np.empty((eng.own, n1, n2), np.float32)
+                     if not eng.fast or eng.cfg.cross_channel else None)
         self.speed = np.empty((n1, n2), np.int64 if eng.fixed else np.float64)
         self.ok = np.empty((n1, n2), bool)
         #: the energies of the last window, when the stream keeps them
@@ -333,7 +331,7 @@ class _Channel:
         e.kernel(p, nr, n2, x, total, en, keep)
         self.ok[r0:r1] = (total >= e.thr).reshape(nr, n2)
         if e.cfg.cross_channel:
-            self.featc[:, r0:r1] = x.reshape(e.own, nr, n2)
+            self.feat[:, r0:r1] = x.reshape(e.own, nr, n2)
         else:
             self.speed[r0:r1] = e.speed(x, en.reshape(e.nf, -1) if keep else None
                                         ).reshape(nr, n2)
@@ -593,8 +591,7 @@ class _Engine:
         """Speed of lines ``j * BLOCK ..`` of ``ch`` from both channels' features."""
         b = BLOCK
         r0, r1 = j * b, min(ch.n1, j * b + b)
-        f = (ch.featc, other.featc) if self.fast else (ch.feat, other.feat)
-        x = np.concatenate([f[0][:, r0:r1], f[1][:, :, r0:r1].transpose(0, 2, 1)])
+        x = np.concatenate([ch.feat[:, r0:r1], other.feat[:, :, r0:r1].transpose(0, 2, 1)])
         ch.speed[r0:r1] = self.speed(x.reshape(x.shape[0], -1), None).reshape(r1 - r0, -1)
 
     def flow(self, pool):
